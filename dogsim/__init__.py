@@ -7,12 +7,19 @@ behavioural cloning of the dog.
 :mod:`dogsim.env`          task, batched state and simulator, observations, the gymnasium env
 :mod:`dogsim.runner`       many episodes at once under a controller or a policy (:func:`run`)
 :mod:`dogsim.evaluate`     success rates with Wilson intervals, steps to goal, pictures
-:mod:`dogsim.cli`          the ``dogsim`` command
+:mod:`dogsim.demos`        expert demonstrations (:func:`collect_demonstrations`), DAgger labels
+:mod:`dogsim.encodings`    what a learned dog observes: the thesis's ten values, or relative
+:mod:`dogsim.bc`           the cloned dog (:class:`BCPolicy`, scikit-learn) and :func:`dagger`
+:mod:`dogsim.datasets`     simulated herding as forcefit trajectories
+:mod:`dogsim.cli`          the ``dogsim`` command (evaluate, simulate, train)
 =========================  ==============================================================
 
 >>> import dogsim
 >>> result = dogsim.evaluate("heuristic", n_sheep=25, n_episodes=125, seed=0, max_steps=500)
 >>> result.success_rate, result.ci95, result.median_steps  # doctest: +SKIP
+
+:mod:`dogsim.bc`, :mod:`dogsim.demos` and :mod:`dogsim.encodings` are imported on their own
+(``from dogsim.bc import BCPolicy``), so that ``import dogsim`` does not load scikit-learn.
 """
 
 from dogsim.env import (

@@ -1,9 +1,12 @@
-"""The ``dogsim`` command line: evaluate a dog, draw an episode.
+"""The ``dogsim`` command line: evaluate a dog, draw an episode, train a dog by imitation.
 
 ::
 
     dogsim evaluate --policy heuristic --sheep 25 --episodes 125 --seed 0 [--max-steps 500] [--json]
     dogsim simulate --sheep 25 --seed 0 [--episode 0] [--max-steps 500] --plot episode.png
+    dogsim train --sheep 25 --demos 125 --seed 0 [--dagger ROUNDS] [--encoding thesis|relative]
+                 [--epochs E] -o policy.joblib
+    dogsim evaluate --policy policy.joblib --sheep 50 --episodes 125 --seed 1 --json
 
 Each subcommand is a ``(configure, handler)`` pair in :data:`COMMANDS`: ``configure(parser)``
 adds its arguments, ``handler(args) -> int`` runs it. A new subcommand (``dogsim train``)
@@ -145,17 +148,109 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- train --------------------------------------------------------------------------------
+
+
+def _configure_train(parser: argparse.ArgumentParser) -> None:
+    from dogsim.demos import STOPPED_CHOICES
+    from dogsim.encodings import ENCODINGS
+
+    _add_task_arguments(parser)
+    parser.add_argument("--demos", type=_count(1), default=125, help="demonstration episodes (default 125)")
+    parser.add_argument(
+        "--encoding", choices=sorted(ENCODINGS), default="thesis", help="what the policy observes (default thesis)"
+    )
+    parser.add_argument(
+        "--epochs", type=_count(1), default=None,
+        help="training epochs on the demonstrations (default: 80 for the thesis encoding, 20 for the relative)",
+    )
+    parser.add_argument(
+        "--stopped", choices=STOPPED_CHOICES, default="keep",
+        help="keep or skip the states where the expert stands still (default keep)",
+    )
+    parser.add_argument("--dagger", type=_count(0), default=0, metavar="ROUNDS", help="DAgger rounds (default 0)")
+    parser.add_argument(
+        "--dagger-sheep", type=_count(1), default=None, metavar="N",
+        help="flock size of the learner's environment in DAgger (default --sheep)",
+    )
+    parser.add_argument(
+        "--dagger-episodes", type=_count(1), default=40, help="learner episodes per DAgger round (default 40)"
+    )
+    parser.add_argument("--dagger-epochs", type=_count(1), default=5, help="epochs after each DAgger round (default 5)")
+    parser.add_argument("--beta", type=_number, default=0.0, help="DAgger's expert mixing probability (default 0)")
+    parser.add_argument("-o", "--output", required=True, metavar="PATH", help="where to save the policy (.joblib)")
+    parser.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def _train(args: argparse.Namespace) -> int:
+    import time
+
+    from dogsim.bc import BCPolicy, dagger
+    from dogsim.demos import collect_demonstrations
+
+    if not args.output.endswith(".joblib"):
+        raise ValueError(f"-o/--output must end in .joblib (what --policy loads), got {args.output!r}")
+    started = time.perf_counter()
+    config = config_from_args(args)
+
+    def say(message: str) -> None:
+        if not args.quiet:
+            print(f"[dogsim train] {message}", file=sys.stderr, flush=True)
+
+    demos = collect_demonstrations(
+        args.sheep, args.demos, args.seed, encoding=args.encoding, stopped=args.stopped,
+        config=config, max_steps=args.max_steps,
+    )
+    say(f"{len(demos)} labelled states from {args.demos} demonstrations with {args.sheep} sheep")
+    policy = BCPolicy(encoding=args.encoding, max_iter=args.epochs, random_state=args.seed).fit(demos)
+    say(f"trained {policy.n_iter_} epochs in {policy.fit_seconds_:.1f} s, log-loss {policy.loss_curve_[-1]:.4f}")
+    history: list[dict[str, Any]] = []
+    if args.dagger:
+        result = dagger(
+            policy, demos, rounds=args.dagger, n_sheep=args.dagger_sheep or args.sheep,
+            episodes_per_round=args.dagger_episodes, epochs=args.dagger_epochs, seed=args.seed,
+            beta=args.beta, stopped=args.stopped, config=config, max_steps=args.max_steps,
+            progress=lambda h: say(
+                f"DAgger round {h['round']}: learner success {h['success_rate']:.3f}, "
+                f"{h['n_samples']} samples ({h['seconds']:.1f} s)"
+            ),
+        )
+        policy, history = result.policy, result.history
+    policy.save(args.output)
+    summary = {
+        "output": args.output,
+        "encoding": args.encoding,
+        "n_sheep": args.sheep,
+        "demos": args.demos,
+        "seed": args.seed,
+        "n_samples": int(policy.n_samples_fit_),
+        "epochs": int(policy.n_iter_),
+        "dagger": history,
+        "seconds": time.perf_counter() - started,
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"policy ({args.encoding} encoding, {policy.n_iter_} epochs, {args.dagger} DAgger rounds, "
+            f"{policy.n_samples_fit_} samples) written to {args.output} in {summary['seconds']:.1f} s"
+        )
+    return 0
+
+
 #: subcommand name -> (configure(parser), handler(args) -> exit code, one-line help)
 COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int], str]] = {
     "evaluate": (_configure_evaluate, _evaluate, "success rate and steps to goal of a dog"),
     "simulate": (_configure_simulate, _simulate, "run one episode and draw its trajectories"),
+    "train": (_configure_train, _train, "train a dog by behavioural cloning of the heuristic (and DAgger)"),
 }
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand of :data:`COMMANDS`."""
     parser = argparse.ArgumentParser(
-        prog="dogsim", description="The Strömbom shepherding simulator: evaluate and draw dogs."
+        prog="dogsim", description="The Strömbom shepherding simulator: evaluate, draw and train dogs."
     )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (configure, handler, help_text) in COMMANDS.items():

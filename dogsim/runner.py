@@ -130,7 +130,9 @@ def load_policy(spec: Any) -> Any:
     ----------
     spec : str or path or policy object
         A name in :data:`POLICIES` (``"heuristic"``), a path to a policy saved with
-        ``joblib.dump`` (``.joblib``), or a policy/controller object (returned as it is).
+        ``joblib.dump`` (``.joblib``), or a policy/controller object (returned as it is). A
+        file written by :meth:`dogsim.bc.BCPolicy.save` is checked (format tag and version)
+        and its :class:`~dogsim.bc.BCPolicy` returned.
 
     Returns
     -------
@@ -147,7 +149,14 @@ def load_policy(spec: Any) -> Any:
             raise FileNotFoundError(f"no saved policy at {text!r}")
         import joblib
 
-        policy = joblib.load(text)
+        try:
+            policy = joblib.load(text)
+        except Exception as error:  # pickle raises many kinds of errors on a foreign file
+            raise ValueError(f"{text!r} does not hold a policy: joblib could not read it ({error})") from None
+        from dogsim.bc import BCPolicy, is_saved_policy
+
+        if is_saved_policy(policy):  # written by BCPolicy.save: format and version checked
+            return BCPolicy.from_payload(policy, text)
         try:
             as_controller(policy)
         except TypeError as error:

@@ -1,0 +1,640 @@
+"""Behavioural cloning of the dog (thesis chapter 3): a scikit-learn policy, and DAgger on top.
+
+:class:`BCPolicy` maps an encoded state (:mod:`dogsim.encodings`) to one of the eight directions
+with a scikit-learn :class:`~sklearn.pipeline.Pipeline` of a :class:`~sklearn.preprocessing.StandardScaler`
+and an :class:`~sklearn.neural_network.MLPClassifier` with the thesis's network (section 3.2.1:
+hidden layers of 256, 256 and 64 rectified linear units, Adam, learning rate 1e-3). It is an
+observation policy for :func:`dogsim.runner.run` and :func:`dogsim.evaluate.evaluate`: every
+step one :meth:`BCPolicy.act` call chooses the actions of all running episodes.
+
+:func:`dagger` trains "against the simulator" (Ross, Gordon and Bagnell 2011): the learner drives
+the dog in an environment with ``n_sheep`` sheep, the heuristic labels the states the learner
+visits (:func:`dogsim.demos.label_states`), the labelled states are added to the data, and the
+policy is refitted, for a number of rounds.
+
+Why DAgger matters here (measured; ``python -m studies.bc_learning_curve`` and
+``python -m studies.bc_generalisation`` give the full numbers). A plain clone with the thesis's
+encoding (40 epochs on 125 demonstrations with 25 sheep) picks the heuristic's action in 87 % of
+the states of its demonstrations, but once it drives itself it reaches states the
+demonstrations never show (it cannot stand still as the heuristic does within 3 r_a of a sheep,
+and small errors put it beside or inside the flock), and there it picks the heuristic's action in
+only 28 % of the states (30 episodes; worse than chance near the straggler): it pushes the flock
+the wrong way and almost never succeeds (0.00 at 25 sheep on the studies' evaluation episodes,
+heuristic 0.84). Four DAgger rounds of 40 learner episodes teach it
+those states (0.92). The relative encoding (:mod:`dogsim.encodings`) already clones well without
+DAgger (0.86) and, with it, herds 5 to 150 sheep at least as well as the heuristic.
+
+>>> from dogsim.demos import collect_demonstrations
+>>> demos = collect_demonstrations(n_sheep=10, n_episodes=3, seed=0, max_steps=60)
+>>> policy = BCPolicy(max_iter=2, random_state=0).fit(demos)
+>>> policy.act(demos.observations[:4]).shape
+(4,)
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin
+from sklearn.exceptions import NotFittedError
+from sklearn.neural_network import MLPClassifier
+from sklearn.pipeline import Pipeline
+from sklearn.preprocessing import StandardScaler
+
+from dogsim._typing import Actions, IntArray, Observations
+from dogsim.demos import Demonstrations, label_states
+from dogsim.encodings import get_encoding
+from dogsim.env import HerdingConfig, HerdingState, check_count, check_seed
+
+#: the eight classes: indices into :data:`dogsim.env.ACTION_VECTORS`
+CLASSES: IntArray = np.arange(8)
+#: what :meth:`BCPolicy.save` writes, and :meth:`BCPolicy.load` checks
+SAVE_FORMAT = "dogsim.bc.BCPolicy"
+#: the version of that format (bumped when a saved policy could no longer be read correctly)
+SAVE_FORMAT_VERSION = 1
+
+_DTYPES = {"float32": np.float32, "float64": np.float64}
+
+#: training epochs when ``max_iter`` is None, per encoding (see :class:`BCPolicy`)
+DEFAULT_EPOCHS: dict[str, int] = {"thesis": 80, "relative": 20}
+
+
+def default_epochs(encoding: str | Any) -> int:
+    """Epochs that :class:`BCPolicy` trains with ``max_iter=None`` for ``encoding`` (80 if not listed)."""
+    return DEFAULT_EPOCHS.get(get_encoding(encoding).name, 80)
+
+
+_BLAS_PRIMED = False
+
+
+def _prime_blas() -> None:
+    """One 512 x 512 matrix product, once per process, before the network's many small ones.
+
+    Measured here (OpenBLAS of numpy 2, one BLAS thread, 48,000 x 10 samples, the thesis's
+    network, float32): an epoch of :class:`~sklearn.neural_network.MLPClassifier` takes 2.27 s
+    when its minibatch products are the process's first matrix products, and 1.09 s once one
+    product of 512 x 512 or more has run (it costs 11 ms); 256 x 256 is not enough, and with two
+    BLAS threads both take about 1.0 s. The single-threaded library apparently settles its
+    working buffers on the first product large enough to need them; the small products of a
+    network trained from a cold start never are.
+    """
+    global _BLAS_PRIMED
+    if not _BLAS_PRIMED:
+        block = np.ones((512, 512), dtype=np.float32)
+        block @ block
+        _BLAS_PRIMED = True
+
+
+def _positive_int(value: object, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _positive_float(value: object, name: str, *, allow_zero: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value)):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if float(value) < 0 or (float(value) == 0 and not allow_zero):
+        bound = "non-negative" if allow_zero else "positive"
+        raise ValueError(f"{name} must be {bound}, got {value!r}")
+    return float(value)
+
+
+class BCPolicy(ClassifierMixin, BaseEstimator):
+    """A dog that imitates an expert: encoded state -> one of the eight directions.
+
+    The model is ``Pipeline([("scale", StandardScaler()), ("mlp", MLPClassifier(...))])``
+    (:attr:`pipeline_`). It is trained on hard labels, the expert's snapped actions. For a one-hot
+    target ``a_t`` the thesis's loss (eq. 3.1), ``KL(a_t, â_t) = sum_i a_t(i) log(a_t(i) / â_t(i))``,
+    reduces to ``-log â_t(k)`` for the expert's action k (the terms with ``a_t(i) = 0`` vanish and
+    ``1 log 1 = 0``): the cross-entropy, which is exactly the log-loss that
+    :class:`~sklearn.neural_network.MLPClassifier` minimises (plus its small L2 term ``alpha``).
+
+    Training runs epoch by epoch (``partial_fit`` of the network with the eight classes fixed), so
+    that a class absent from a small data set is still a class of the policy, DAgger can continue
+    from the current weights (``warm_start``), and early stopping can hold out whole episodes.
+
+    Parameters
+    ----------
+    encoding : {"thesis", "relative"}, default "thesis"
+        What the policy observes (:data:`dogsim.encodings.ENCODINGS`); :meth:`observe` applies it.
+    hidden_layer_sizes : tuple of int, default (256, 256, 64)
+    activation : str, default "relu"
+    solver : {"adam", "sgd"}, default "adam"
+    alpha : float, default 1e-4
+        L2 penalty of the network.
+    batch_size : int, default 200
+        Minibatch size (at most the number of training samples).
+    learning_rate_init : float, default 1e-3
+    max_iter : int or None, default None
+        Epochs (passes over the data); None: :data:`DEFAULT_EPOCHS` of the encoding, 80 for
+        ``"thesis"`` and 20 for ``"relative"``. Measured (125 demonstrations with 25 sheep of
+        seed 0, success on development episodes of seed 100 that no study uses; heuristic 0.83
+        at 25 sheep on 125 of them): the thesis encoding at 25 sheep, 20 epochs 0.50 (60
+        episodes), 40 epochs 0.68 (seed 1: 0.62), 60 epochs 0.74, 80 epochs 0.80 (125 episodes);
+        its absolute coordinates are slow to learn. The relative encoding at 5 / 25 / 50 / 100 /
+        150 sheep (60 episodes): 20 epochs 0.98 / 0.92 / 0.93 / 1.00 / 1.00, 40 epochs 1.00 /
+        0.90 / 0.93 / 0.98 / 1.00: nothing more to gain after 20. An epoch on 125 demonstrations
+        (about 47,000 states) takes 1.1 s with one BLAS thread.
+    early_stopping : bool, default False
+        Hold out ``validation_fraction`` of the *episodes* (not of the correlated samples), stop
+        when their accuracy has not improved by ``tol`` for ``n_iter_no_change`` epochs, and keep
+        the weights of the best epoch.
+    validation_fraction : float, default 0.1
+    n_iter_no_change : int, default 5
+    tol : float, default 1e-4
+    warm_start : bool, default False
+        A further :meth:`fit` continues from the current scaler and weights (``max_iter`` more
+        epochs) instead of starting afresh.
+    dtype : {"float32", "float64"}, default "float32"
+        Precision of the network; float32 trains about twice as fast.
+    random_state : int or None, default None
+        Seeds the initial weights, the order of the samples and the validation split.
+    verbose : bool, default False
+        Print the loss after every epoch.
+
+    Attributes
+    ----------
+    pipeline_ : Pipeline
+    classes_ : ndarray of int, shape (8,)
+    n_features_in_ : int
+    n_iter_ : int
+        Epochs run in total.
+    loss_curve_ : list of float
+        Training log-loss after every epoch.
+    validation_scores_ : list of float
+        Held-out accuracy after every epoch (early stopping only).
+    n_samples_fit_ : int
+    fit_seconds_ : float
+        Wall-clock time of the last :meth:`fit`.
+    """
+
+    def __init__(
+        self,
+        encoding: str = "thesis",
+        hidden_layer_sizes: tuple[int, ...] = (256, 256, 64),
+        activation: str = "relu",
+        solver: str = "adam",
+        alpha: float = 1e-4,
+        batch_size: int = 200,
+        learning_rate_init: float = 1e-3,
+        max_iter: int | None = None,
+        early_stopping: bool = False,
+        validation_fraction: float = 0.1,
+        n_iter_no_change: int = 5,
+        tol: float = 1e-4,
+        warm_start: bool = False,
+        dtype: str = "float32",
+        random_state: int | None = None,
+        verbose: bool = False,
+    ) -> None:
+        self.encoding = encoding
+        self.hidden_layer_sizes = hidden_layer_sizes
+        self.activation = activation
+        self.solver = solver
+        self.alpha = alpha
+        self.batch_size = batch_size
+        self.learning_rate_init = learning_rate_init
+        self.max_iter = max_iter
+        self.early_stopping = early_stopping
+        self.validation_fraction = validation_fraction
+        self.n_iter_no_change = n_iter_no_change
+        self.tol = tol
+        self.warm_start = warm_start
+        self.dtype = dtype
+        self.random_state = random_state
+        self.verbose = verbose
+
+    # -- validation -----------------------------------------------------------------------------
+    def _check_params(self) -> None:
+        get_encoding(self.encoding)
+        sizes = self.hidden_layer_sizes
+        if (
+            not isinstance(sizes, tuple | list)
+            or not sizes
+            or any(isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 1 for s in sizes)
+        ):
+            raise ValueError(f"hidden_layer_sizes must be a non-empty tuple of positive integers, got {sizes!r}")
+        if self.solver not in ("adam", "sgd"):
+            raise ValueError(f"solver must be 'adam' or 'sgd' (trained epoch by epoch), got {self.solver!r}")
+        _positive_float(self.alpha, "alpha", allow_zero=True)
+        _positive_int(self.batch_size, "batch_size")
+        _positive_float(self.learning_rate_init, "learning_rate_init")
+        if self.max_iter is not None:
+            _positive_int(self.max_iter, "max_iter")
+        _positive_int(self.n_iter_no_change, "n_iter_no_change")
+        _positive_float(self.tol, "tol", allow_zero=True)
+        fraction = self.validation_fraction
+        if isinstance(fraction, bool) or not isinstance(fraction, numbers.Real) or not 0.0 < float(fraction) < 1.0:
+            raise ValueError(f"validation_fraction must be a number in (0, 1), got {fraction!r}")
+        if self.dtype not in _DTYPES:
+            raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
+        if self.random_state is not None:
+            check_seed(self.random_state, "random_state")
+
+    def _check_observations(self, X: Any, name: str = "X") -> np.ndarray:
+        width = get_encoding(self.encoding).n_features
+        try:
+            X = np.asarray(X, dtype=_DTYPES[self.dtype])
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a numeric array of shape (n_samples, {width})") from None
+        if X.ndim != 2 or X.shape[1] != width:
+            raise ValueError(
+                f"{name} must have shape (n_samples, {width}) for the {self.encoding!r} encoding, got {X.shape}"
+            )
+        if not np.isfinite(X).all():
+            raise ValueError(f"{name} must be finite")
+        return X
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "pipeline_"):
+            raise NotFittedError(
+                f"this {type(self).__name__} is not fitted yet; call fit(demonstrations) first"
+            )
+
+    # -- training ---------------------------------------------------------------------------
+    def fit(self, X: Demonstrations | Observations, y: Actions | None = None, groups: IntArray | None = None) -> BCPolicy:
+        """Train on demonstrations.
+
+        Parameters
+        ----------
+        X : Demonstrations, or ndarray of shape (n_samples, n_features)
+            Labelled states in this policy's encoding (:func:`dogsim.demos.collect_demonstrations`),
+            or their observations.
+        y : ndarray of int, shape (n_samples,), optional
+            The expert's actions in 0..7 (taken from ``X`` when it is a :class:`Demonstrations`).
+        groups : ndarray of int, shape (n_samples,), optional
+            Episode of every sample, for the early-stopping split (from ``X`` when it is a
+            :class:`Demonstrations`; else each sample is its own group).
+
+        Returns
+        -------
+        self
+        """
+        started = time.perf_counter()
+        self._check_params()
+        _prime_blas()
+        if isinstance(X, Demonstrations):
+            if y is not None:
+                raise ValueError("y must be None when X is a Demonstrations (the actions come with it)")
+            if X.encoding != get_encoding(self.encoding).name:
+                raise ValueError(
+                    f"the demonstrations are encoded with {X.encoding!r} but the policy's encoding is "
+                    f"{self.encoding!r}; collect them with encoding={self.encoding!r}"
+                )
+            X, y, groups = X.observations, X.actions, X.groups
+        elif y is None:
+            raise ValueError("y is required when X is an array of observations")
+        X = self._check_observations(X)
+        y = np.asarray(y)
+        if y.shape != (X.shape[0],):
+            raise ValueError(f"y must have shape ({X.shape[0]},) like X, got {y.shape}")
+        if X.shape[0] == 0:
+            raise ValueError("the demonstrations must hold at least one sample, got 0")
+        if not np.issubdtype(y.dtype, np.integer) or y.min() < 0 or y.max() > 7:
+            raise ValueError("y must hold integer actions in 0..7")
+        groups = np.arange(X.shape[0]) if groups is None else np.asarray(groups)
+        if groups.shape != y.shape:
+            raise ValueError(f"groups must have shape {y.shape}, got {groups.shape}")
+
+        continuing = bool(self.warm_start) and hasattr(self, "pipeline_")
+        if continuing and self.n_features_in_ != X.shape[1]:
+            raise ValueError(f"X has {X.shape[1]} features, the fitted policy {self.n_features_in_}")
+        if not continuing:
+            seed = self.random_state
+            self._rng = np.random.RandomState(seed if seed is not None else np.random.SeedSequence().entropy % 2**32)
+            scaler = StandardScaler().fit(X)
+            network = MLPClassifier(
+                hidden_layer_sizes=tuple(int(s) for s in self.hidden_layer_sizes),
+                activation=self.activation,
+                solver=self.solver,
+                alpha=float(self.alpha),
+                batch_size=int(self.batch_size),
+                learning_rate_init=float(self.learning_rate_init),
+                max_iter=1,
+                shuffle=True,
+                random_state=self._rng,  # a RandomState instance: it advances from epoch to epoch
+            )
+            self.pipeline_ = Pipeline([("scale", scaler), ("mlp", network)])
+            self.classes_ = CLASSES.copy()
+            self.n_features_in_ = X.shape[1]
+            self.n_iter_ = 0
+            self.loss_curve_: list[float] = []
+            self.validation_scores_: list[float] = []
+        scaled = self.pipeline_["scale"].transform(X).astype(_DTYPES[self.dtype], copy=False)
+        network = self.pipeline_["mlp"]
+
+        train = np.ones(X.shape[0], dtype=bool)
+        if self.early_stopping:
+            unique = np.unique(groups)
+            if unique.size < 2:
+                raise ValueError(f"early stopping needs demonstrations of at least 2 episodes, got {unique.size}")
+            n_held = min(unique.size - 1, max(1, int(round(float(self.validation_fraction) * unique.size))))
+            held = self._rng.choice(unique, size=n_held, replace=False)
+            train = ~np.isin(groups, held)
+        X_train, y_train = (scaled, y) if train.all() else (scaled[train], y[train])
+        X_held, y_held = scaled[~train], y[~train]
+        network.set_params(batch_size=min(int(self.batch_size), int(y_train.size)))
+        best_score, best_weights, stale = -math.inf, None, 0
+        epochs = default_epochs(self.encoding) if self.max_iter is None else int(self.max_iter)
+        for _ in range(epochs):
+            network.partial_fit(X_train, y_train, classes=CLASSES)
+            self.n_iter_ += 1
+            self.loss_curve_.append(float(network.loss_))
+            message = f"epoch {self.n_iter_}: log-loss {network.loss_:.4f}"
+            if self.early_stopping:
+                score = float(network.score(X_held, y_held))
+                self.validation_scores_.append(score)
+                message += f", held-out accuracy {score:.4f}"
+                if score > best_score + float(self.tol):
+                    best_score, stale = score, 0
+                    best_weights = ([c.copy() for c in network.coefs_], [b.copy() for b in network.intercepts_])
+                else:
+                    stale += 1
+            if self.verbose:
+                print(f"[BCPolicy] {message}", file=sys.stderr, flush=True)
+            if self.early_stopping and stale >= int(self.n_iter_no_change):
+                break
+        if best_weights is not None:
+            network.coefs_, network.intercepts_ = best_weights
+            self.best_validation_score_ = best_score
+        self.n_samples_fit_ = int(X.shape[0])
+        self.fit_seconds_ = time.perf_counter() - started
+        return self
+
+    # -- acting -----------------------------------------------------------------------------
+    def observe(self, state: HerdingState) -> Observations:
+        """The policy's encoding of every episode of ``state``, shape (n_episodes, n_features)."""
+        return get_encoding(self.encoding)(state)
+
+    def predict_proba(self, X: Observations) -> np.ndarray:
+        """Probability of each of the eight actions, shape (n_samples, 8)."""
+        self._check_fitted()
+        X = self._check_observations(X)
+        _prime_blas()
+        proba = self.pipeline_.predict_proba(X)
+        return np.asarray(proba, dtype=float)
+
+    def predict(self, X: Observations) -> Actions:
+        """The most probable action of each sample, shape (n_samples,) (ties to the lower index)."""
+        return np.argmax(self.predict_proba(X), axis=1).astype(np.intp)
+
+    def act(self, observations: Observations) -> Actions:
+        """Actions for a batch of observations (one network call for all of them), shape (n_episodes,)."""
+        return self.predict(self._check_observations(observations, "observations"))
+
+    def __call__(self, observations: Observations) -> Actions:
+        return self.act(observations)
+
+    # -- persistence ------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the fitted policy with joblib (with a format tag and the library versions).
+
+        Returns
+        -------
+        Path
+            ``path``.
+        """
+        import joblib
+        import sklearn
+
+        import dogsim
+
+        self._check_fitted()
+        path = Path(path)
+        payload = {
+            "format": SAVE_FORMAT,
+            "format_version": SAVE_FORMAT_VERSION,
+            "dogsim_version": dogsim.__version__,
+            "sklearn_version": sklearn.__version__,
+            "policy": self,
+        }
+        joblib.dump(payload, path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> BCPolicy:
+        """Read a policy written by :meth:`save`; raise ``ValueError`` for any other file."""
+        import joblib
+
+        text = os.fspath(path)
+        if not os.path.isfile(text):
+            raise FileNotFoundError(f"no saved policy at {text!r}")
+        try:
+            payload = joblib.load(text)
+        except Exception as error:  # pickle raises many kinds of errors on a foreign file
+            raise ValueError(f"{text!r} is not a saved BCPolicy (joblib could not read it: {error})") from None
+        return cls.from_payload(payload, text)
+
+    @classmethod
+    def from_payload(cls, payload: Any, source: str = "the payload") -> BCPolicy:
+        """The policy inside what :meth:`save` wrote (checked: format, version, type)."""
+        if not isinstance(payload, dict) or payload.get("format") != SAVE_FORMAT:
+            raise ValueError(f"{source!r} is not a saved BCPolicy (no {SAVE_FORMAT!r} format tag)")
+        version = payload.get("format_version")
+        if version != SAVE_FORMAT_VERSION:
+            raise ValueError(
+                f"{source!r} was saved in BCPolicy format version {version!r}; this dogsim reads version "
+                f"{SAVE_FORMAT_VERSION}: train the policy again"
+            )
+        policy = payload.get("policy")
+        if not isinstance(policy, cls):
+            raise ValueError(f"{source!r} does not hold a BCPolicy, got {type(policy).__name__}")
+        policy._check_fitted()
+        return policy
+
+
+def is_saved_policy(payload: Any) -> bool:
+    """Whether ``payload`` (a loaded joblib file) is what :meth:`BCPolicy.save` writes."""
+    return isinstance(payload, dict) and payload.get("format") == SAVE_FORMAT
+
+
+# -- DAgger -------------------------------------------------------------------------------------
+
+
+@dataclass
+class DAggerResult:
+    """Outcome of :func:`dagger`.
+
+    Attributes
+    ----------
+    policy : BCPolicy
+        The policy after the last round.
+    demonstrations : Demonstrations
+        Everything it was trained on: the expert's demonstrations (round 0) and the states
+        of each round, labelled by the expert.
+    history : list of dict
+        Per round: ``round``, ``beta``, ``n_sheep``, ``episodes`` (first, last), ``success_rate``
+        of the dog that drove (learner, mixed with the expert with probability beta),
+        ``new_samples``, ``n_samples``, ``epochs``, ``seconds``.
+    """
+
+    policy: BCPolicy
+    demonstrations: Demonstrations
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _beta_schedule(beta: float | Sequence[float], rounds: int) -> list[float]:
+    if isinstance(beta, numbers.Real) and not isinstance(beta, bool):
+        values = [float(beta)] * rounds
+    else:
+        try:
+            values = [float(b) for b in beta]  # type: ignore[union-attr]
+        except TypeError:
+            raise ValueError(f"beta must be a number or one number per round, got {beta!r}") from None
+        if len(values) != rounds:
+            raise ValueError(f"beta must hold one value per round ({rounds}), got {len(values)}")
+    if any(not 0.0 <= b <= 1.0 for b in values):
+        raise ValueError(f"beta must lie in [0, 1], got {beta!r}")
+    return values
+
+
+def dagger(
+    policy: BCPolicy,
+    demonstrations: Demonstrations,
+    *,
+    rounds: int = 4,
+    n_sheep: int | None = None,
+    episodes_per_round: int = 40,
+    epochs: int = 5,
+    seed: int = 0,
+    beta: float | Sequence[float] = 0.0,
+    expert: Any = None,
+    stopped: str = "keep",
+    config: HerdingConfig | None = None,
+    max_steps: int = 500,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+) -> DAggerResult:
+    """DAgger: the learner drives, the expert labels what it sees, aggregate, refit; ``rounds`` times.
+
+    Round 0 is plain behavioural cloning on ``demonstrations`` (skipped when ``policy`` is fitted
+    already). In round r = 1..rounds the current policy drives the dog for ``episodes_per_round``
+    episodes with ``n_sheep`` sheep; with probability ``beta`` (per episode and step) the expert's
+    move is made instead (Ross et al.'s mixing; the default 0 is their recommended
+    ``beta_r = [r = 0]``: the expert only through its demonstrations). Every visited state is
+    labelled with the expert's action and added to the data, and the policy is trained
+    ``epochs`` more epochs on all of it, from its current weights (warm start; the input scaling
+    stays the one fitted in round 0).
+
+    The episodes of round r are episodes ``start + (r - 1) E .. start + r E - 1`` of ``seed``,
+    with E = ``episodes_per_round`` and ``start`` one past the largest episode index of
+    ``demonstrations`` with that seed: never the demonstrations' own, and never an evaluation's
+    when evaluation uses another seed.
+
+    Parameters
+    ----------
+    policy : BCPolicy
+    demonstrations : Demonstrations
+        The expert's, in the policy's encoding.
+    rounds : int, default 4
+    n_sheep : int, optional
+        Flock size of the learner's environment (N_train); default the demonstrations' flock
+        size (which must then be a single one).
+    episodes_per_round : int, default 40
+    epochs : int, default 5
+        Training epochs after each round.
+    seed : int, default 0
+    beta : float or sequence of float, default 0.0
+        Mixing probability, one value for every round or one per round.
+    expert : controller, optional
+        Default :class:`~dogsim.shepherd.HeuristicDog`.
+    stopped : {"keep", "skip"}, default "keep"
+        As in :func:`dogsim.demos.collect_demonstrations`.
+    config : HerdingConfig, optional
+    max_steps : int, default 500
+    progress : callable, optional
+        Called with each round's history entry.
+
+    Returns
+    -------
+    DAggerResult
+    """
+    if not isinstance(policy, BCPolicy):
+        raise TypeError(f"policy must be a BCPolicy, got {type(policy).__name__}")
+    if not isinstance(demonstrations, Demonstrations):
+        raise TypeError(f"demonstrations must be a Demonstrations, got {type(demonstrations).__name__}")
+    rounds = check_count(rounds, "rounds", minimum=0)
+    episodes_per_round = check_count(episodes_per_round, "episodes_per_round")
+    epochs = check_count(epochs, "epochs")
+    seed = check_seed(seed)
+    betas = _beta_schedule(beta, rounds)
+    if n_sheep is None:
+        sizes = sorted(set(demonstrations.n_sheep.tolist()))
+        if len(sizes) != 1:
+            raise ValueError(f"n_sheep must be given when the demonstrations have several flock sizes, got {sizes}")
+        n_sheep = sizes[0]
+    n_sheep = check_count(n_sheep, "n_sheep")
+    history: list[dict[str, Any]] = []
+    if not hasattr(policy, "pipeline_"):
+        policy.fit(demonstrations)
+        history.append(
+            {"round": 0, "beta": 1.0, "n_sheep": sorted(set(demonstrations.n_sheep.tolist())),
+             "episodes": None, "success_rate": None, "new_samples": len(demonstrations),
+             "n_samples": len(demonstrations), "epochs": policy.n_iter_, "seconds": policy.fit_seconds_}
+        )
+        if progress is not None:
+            progress(history[-1])
+    own = demonstrations.episode[demonstrations.seed == seed]
+    start = int(own.max()) + 1 if own.size else 0
+    data = demonstrations
+    warm = policy.get_params()["warm_start"], policy.get_params()["max_iter"]
+    try:
+        policy.set_params(warm_start=True, max_iter=epochs)
+        for r in range(1, rounds + 1):
+            began = time.perf_counter()
+            first = start + (r - 1) * episodes_per_round
+            visited, result = label_states(
+                policy,
+                n_sheep,
+                seed=seed,
+                encoding=policy.encoding,
+                episodes=range(first, first + episodes_per_round),
+                expert=expert,
+                beta=betas[r - 1],
+                stopped=stopped,
+                config=config,
+                max_steps=max_steps,
+                round=r,
+            )
+            data = data + visited
+            policy.fit(data)
+            history.append(
+                {
+                    "round": r,
+                    "beta": betas[r - 1],
+                    "n_sheep": n_sheep,
+                    "episodes": [first, first + episodes_per_round - 1],
+                    "success_rate": float(result.success.mean()),
+                    "new_samples": len(visited),
+                    "n_samples": len(data),
+                    "epochs": epochs,
+                    "seconds": time.perf_counter() - began,
+                }
+            )
+            if progress is not None:
+                progress(history[-1])
+    finally:
+        policy.set_params(warm_start=warm[0], max_iter=warm[1])
+    return DAggerResult(policy, data, history)
+
+
+__all__ = [
+    "CLASSES",
+    "SAVE_FORMAT",
+    "SAVE_FORMAT_VERSION",
+    "DEFAULT_EPOCHS",
+    "BCPolicy",
+    "DAggerResult",
+    "dagger",
+    "default_epochs",
+    "is_saved_policy",
+]

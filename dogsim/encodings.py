@@ -1,0 +1,179 @@
+"""Observation encodings for learned dogs: what a policy sees of a :class:`~dogsim.env.HerdingState`.
+
+An encoding maps the batched state to an array of shape (n_episodes, n_features), one row per
+episode. Two are registered in :data:`ENCODINGS`:
+
+``"thesis"``
+    The thesis's ten values (section 3.2.1, :func:`dogsim.env.observe`): the centre of mass, the
+    furthest sheep, the goal and the dog as absolute field coordinates, and the centre-to-furthest
+    and centre-to-goal distances.
+
+``"relative"`` (beyond the thesis)
+    The scene seen from the dog, in a form that does not depend on where in the field the flock,
+    the dog and the goal are, and, to first order, not on the flock size either. Lengths are in
+    units of ``L = f_N = r_a N^(2/3)`` (the heuristic's collecting threshold); a vector ``v`` from
+    the dog is given as ``v / (L + |v|)``, i.e. its direction ``u(v)`` times its *proximity*
+    ``q = r / (1 + r)`` with ``r = |v| / L``, and ``q`` itself:
+
+    ==============================================  ============================================
+    ``centre_x, centre_y, centre_q``                the flock's centre, from the dog
+    ``furthest_x, furthest_y, furthest_q``          the furthest sheep, from the dog
+    ``goal_x, goal_y, goal_q``                      the goal, from the dog
+    ``drive_ux, drive_uy``                          u(centre - goal): where the flock must go
+    ``spread_ux, spread_uy``                        u(furthest - centre): where the straggler is
+    ``spread``                                      |furthest - centre| / L (collect when > 1)
+    ==============================================  ============================================
+
+    Every feature is a function of the thesis's ten values and N (no other sheep, no
+    velocities); translating the whole scene leaves them unchanged. Why this form:
+
+    * dividing by ``f_N`` makes the collect/drive switch one threshold (``spread > 1``) for
+      every flock size, and the heuristic's target points, ``N^(-2/3)`` beyond the straggler and
+      ``N^(-1/6)`` behind the centre in these units, change little with N; with the unit
+      vectors a network can form the offsets to them linearly;
+    * the proximity is linear near the dog (``q ~ r``) and saturates far away (``q -> 1``): what
+      matters at a distance is the direction, and a far goal or a far flock looks the same for
+      every N and every place. Scaled but unsaturated lengths go out of the training range at
+      other flock sizes (the goal is ~3 times further in units of ``f_N`` with 5 sheep than with
+      25), and with the goal fixed, an unsaturated ``goal - dog`` is the dog's absolute position
+      in disguise, which lets the network memorise places.
+
+    Measured while designing it (plain BC, 40 epochs, 125 demonstrations with 25 sheep of seed 0;
+    success on development episodes of seed 100, never used by the studies, at 5 / 25 / 100
+    sheep): linear ``v / L`` for the three vectors with ``|centre - goal| / L``, 0.08 / 0.06 /
+    0.54 (125 episodes); without the goal's vector and distance, 0.43 / 0.48 / 0.85 (60 episodes);
+    this saturated form, 1.00 / 0.78 / 0.97 (60 episodes); the heuristic 0.99 / 0.83 / 0.90.
+
+Any other encoding is a callable ``f(state) -> ndarray of shape (n_episodes, n_features)``; a
+policy that defines ``observe(state)`` gets its own encoding from :func:`dogsim.runner.run`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from dogsim._typing import Observations
+from dogsim.env import OBSERVATION_NAMES, HerdingState, observe
+from dogsim.shepherd import collecting_threshold
+from forcefit.neighbours import unit_vectors
+
+
+@dataclass(frozen=True)
+class Encoding:
+    """A named observation encoding.
+
+    Attributes
+    ----------
+    name : str
+    feature_names : tuple of str
+        One name per column.
+    function : callable
+        ``function(state) -> ndarray of shape (n_episodes, n_features)``.
+    description : str
+    """
+
+    name: str
+    feature_names: tuple[str, ...]
+    function: Callable[[HerdingState], Observations]
+    description: str
+
+    @property
+    def n_features(self) -> int:
+        return len(self.feature_names)
+
+    def __call__(self, state: HerdingState) -> Observations:
+        """The encoding of every episode of ``state``, shape (n_episodes, n_features)."""
+        return self.function(state)
+
+
+def thesis_encoding(state: HerdingState) -> Observations:
+    """The thesis's ten values (:func:`dogsim.env.observe`), shape (n_episodes, 10)."""
+    return observe(state)
+
+
+RELATIVE_NAMES: tuple[str, ...] = (
+    "centre_x",
+    "centre_y",
+    "centre_q",
+    "furthest_x",
+    "furthest_y",
+    "furthest_q",
+    "goal_x",
+    "goal_y",
+    "goal_q",
+    "drive_ux",
+    "drive_uy",
+    "spread_ux",
+    "spread_uy",
+    "spread",
+)
+
+
+def _proximity(vectors: np.ndarray, scale: float) -> np.ndarray:
+    """``v / (L + |v|)`` and ``|v| / (L + |v|)`` side by side, shape (n_episodes, 3)."""
+    length = np.sqrt(np.einsum("bk,bk->b", vectors, vectors))[:, None]
+    return np.concatenate([vectors, length], axis=1) / (scale + length)
+
+
+def relative_encoding(state: HerdingState) -> Observations:
+    """The scene relative to the dog, lengths in units of ``f_N = r_a N^(2/3)``, far ones saturated.
+
+    Parameters
+    ----------
+    state : HerdingState
+
+    Returns
+    -------
+    ndarray of shape (n_episodes, 14)
+        The columns of :data:`RELATIVE_NAMES` (see the module docstring).
+    """
+    scale = collecting_threshold(state.n_sheep, state.config.flock.r_a)
+    dog, centre, furthest, goal = state.dog, state.centre, state.furthest, state.goal
+    return np.concatenate(
+        [
+            _proximity(centre - dog, scale),
+            _proximity(furthest - dog, scale),
+            _proximity(goal - dog, scale),
+            unit_vectors(centre - goal),
+            unit_vectors(furthest - centre),
+            state.furthest_distance[:, None] / scale,
+        ],
+        axis=1,
+    )
+
+
+#: the registered encodings by name
+ENCODINGS: dict[str, Encoding] = {
+    "thesis": Encoding(
+        "thesis", OBSERVATION_NAMES, thesis_encoding, "the thesis's ten absolute values (section 3.2.1)"
+    ),
+    "relative": Encoding(
+        "relative",
+        RELATIVE_NAMES,
+        relative_encoding,
+        "from the dog, lengths in units of r_a N^(2/3), far ones saturated; drive and spread directions",
+    ),
+}
+
+
+def get_encoding(encoding: str | Encoding) -> Encoding:
+    """The :class:`Encoding` named ``encoding`` (an :class:`Encoding` is returned as it is)."""
+    if isinstance(encoding, Encoding):
+        return encoding
+    if isinstance(encoding, str) and encoding in ENCODINGS:
+        return ENCODINGS[encoding]
+    names = ", ".join(repr(n) for n in ENCODINGS)
+    raise ValueError(f"encoding must be one of {names}, got {encoding!r}")
+
+
+__all__ = [
+    "ENCODINGS",
+    "RELATIVE_NAMES",
+    "Encoding",
+    "get_encoding",
+    "relative_encoding",
+    "thesis_encoding",
+]
