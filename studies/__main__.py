@@ -31,6 +31,9 @@ STUDIES: dict[str, str] = {
     "ablation": "studies.ablation:reproduce",
     "time_varying": "studies.time_varying:reproduce",
     "fish": "studies.fish:reproduce",
+    "nonlinear": "studies.nonlinear:reproduce",
+    "bc_learning_curve": "studies.bc_learning_curve:reproduce",
+    "bc_generalisation": "studies.bc_generalisation:reproduce",
 }
 
 

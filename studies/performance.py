@@ -5,6 +5,7 @@
     python -m studies.performance sim [--json] [--sizes 25 100 400 1000] [--episodes 125]
                                       [--steps 100] [--runs 3] [--blas-threads 1]
     python -m studies.performance fit [--json] [--runs 7] [--tv-frames 10000] [--no-time-varying]
+    python -m studies.performance bc [--json] [--encodings thesis relative] [--epochs E]
     python -m studies.performance all [--json]
 
 Each benchmark is an entry of :data:`BENCHMARKS`: ``name -> (configure(parser), run(args) ->
@@ -20,6 +21,13 @@ CPU time (which other processes on a shared machine do not inflate), the wall ti
 step, the number of neighbour pairs within r_a per sheep at the end of the runs (the
 repulsion's work grows with it), and the log-log slope of the cost per step against N (1 is linear; N log N over
 25..1000 has an effective slope of about 1.2).
+
+``fit``: the thesis-sized force-model fits (design matrix, NNLS by the exact path, by cvxpy and
+CLARABEL and by a scipy loop, the time-varying fit).
+
+``bc``: behavioural cloning of the dog as ``dogsim train`` and ``dogsim evaluate`` run it, per
+encoding: 125 demonstrations with 25 sheep, training, one 125-episode evaluation (the issue's
+budget: at most 60 s), with the heuristic's success on the same episodes.
 """
 
 from __future__ import annotations
@@ -295,6 +303,106 @@ def _table_fit(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+# -- bc -------------------------------------------------------------------------------------
+
+
+def _configure_bc(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--encodings", nargs="+", default=["thesis", "relative"], help="one run per encoding")
+    parser.add_argument("--sheep", type=int, default=25)
+    parser.add_argument("--demos", type=int, default=125)
+    parser.add_argument("--episodes", type=int, default=125, help="evaluation episodes (default 125)")
+    parser.add_argument(
+        "--epochs", type=int, default=None, help="training epochs (default: dogsim.bc.DEFAULT_EPOCHS per encoding)"
+    )
+
+
+def bench_bc(
+    n_sheep: int = 25,
+    n_demos: int = 125,
+    eval_episodes: int = 125,
+    epochs: int | None = None,
+    encoding: str = "thesis",
+    seed: int = 0,
+    eval_seed: int = 1000,
+) -> dict[str, Any]:
+    """Behavioural cloning as ``dogsim train`` and ``dogsim evaluate`` run it (issue target: <= 60 s).
+
+    ``n_demos`` demonstrations of the snapped heuristic with ``n_sheep`` sheep (seed ``seed``), a
+    :class:`dogsim.bc.BCPolicy` trained on them (``epochs``; default per encoding), one
+    evaluation of ``eval_episodes`` episodes of ``eval_seed``; the heuristic's success on the
+    same episodes is reported beside the policy's (not timed). The numba neighbour search is
+    compiled before the clock starts.
+
+    Returns
+    -------
+    dict
+        Wall and CPU seconds of each stage and in total, success rates, samples, epochs, the
+        load average before and after, and the BLAS thread setting.
+    """
+    from dogsim.bc import BCPolicy
+    from dogsim.demos import collect_demonstrations
+    from dogsim.evaluate import evaluate
+
+    load_before = os.getloadavg()
+    stages: dict[str, dict[str, float]] = {}
+
+    def timed(name: str, function: Callable[[], Any]) -> Any:
+        wall, cpu = time.perf_counter(), time.process_time()
+        value = function()
+        stages[name] = {"wall_s": time.perf_counter() - wall, "cpu_s": time.process_time() - cpu}
+        return value
+
+    collect_demonstrations(n_sheep, 1, seed + 1, encoding=encoding, max_steps=5)  # compile outside the clock
+    demos = timed("demonstrations", lambda: collect_demonstrations(n_sheep, n_demos, seed, encoding=encoding))
+    policy = timed("fit", lambda: BCPolicy(encoding=encoding, max_iter=epochs, random_state=seed).fit(demos))
+    result = timed("evaluate", lambda: evaluate(policy, n_sheep, eval_episodes, eval_seed, 500))
+    heuristic = evaluate("heuristic", n_sheep, eval_episodes, eval_seed, 500)
+    total = {k: sum(s[k] for s in stages.values()) for k in ("wall_s", "cpu_s")}
+    return {
+        "n_sheep": n_sheep,
+        "n_demos": n_demos,
+        "eval_episodes": eval_episodes,
+        "encoding": encoding,
+        "epochs": int(policy.n_iter_),
+        "n_samples": len(demos),
+        "success_rate": result.success_rate,
+        "heuristic_success_rate": heuristic.success_rate,
+        "stages": stages,
+        "total": total,
+        "target_s": 60.0,
+        "within_target": total["wall_s"] <= 60.0,
+        "load_average_before": list(load_before),
+        "load_average_after": list(os.getloadavg()),
+        "cpu_count": os.cpu_count(),
+    }
+
+
+def _run_bc(args: argparse.Namespace) -> dict[str, Any]:
+    runs = {}
+    for encoding in args.encodings:
+        runs[encoding] = bench_bc(args.sheep, args.demos, args.episodes, args.epochs, encoding)
+    return {"runs": runs, **_thread_setting(args.blas_threads)}
+
+
+def _table_bc(result: dict[str, Any]) -> str:
+    lines = []
+    for encoding, r in result["runs"].items():
+        t = r["total"]
+        lines += [
+            f"{encoding} encoding: {r['n_demos']} demonstrations with {r['n_sheep']} sheep ({r['n_samples']} states), "
+            f"{r['epochs']} epochs, then {r['eval_episodes']} evaluation episodes",
+            f"  {'stage':<16}{'wall s':>9}{'cpu s':>9}",
+            *(f"  {name:<16}{s['wall_s']:>9.1f}{s['cpu_s']:>9.1f}" for name, s in r["stages"].items()),
+            f"  {'total':<16}{t['wall_s']:>9.1f}{t['cpu_s']:>9.1f}   target {r['target_s']:.0f} s wall: "
+            f"{'met' if r['within_target'] else 'MISSED'}",
+            f"  success {r['success_rate']:.3f}, heuristic {r['heuristic_success_rate']:.3f} on the same episodes; "
+            f"load average {r['load_average_before'][0]:.2f} before, {r['load_average_after'][0]:.2f} after",
+        ]
+    threads = [p["threads"] for p in result["threadpools"]]
+    lines.append(f"BLAS/OpenMP threads {threads} (limit {result['blas_threads_limit']})")
+    return "\n".join(lines)
+
+
 #: benchmark name -> (configure(parser), run(args) -> dict, table(dict) -> str)
 BENCHMARKS: dict[
     str,
@@ -302,6 +410,7 @@ BENCHMARKS: dict[
 ] = {
     "sim": (_configure_sim, _run_sim, _table_sim),
     "fit": (_configure_fit, _run_fit, _table_fit),
+    "bc": (_configure_bc, _run_bc, _table_bc),
 }
 
 
