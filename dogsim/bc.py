@@ -12,17 +12,16 @@ the dog in an environment with ``n_sheep`` sheep, the heuristic labels the state
 visits (:func:`dogsim.demos.label_states`), the labelled states are added to the data, and the
 policy is refitted, for a number of rounds.
 
-Why DAgger matters here (measured; ``python -m studies.bc_learning_curve`` and
-``python -m studies.bc_generalisation`` give the full numbers). A plain clone with the thesis's
-encoding (40 epochs on 125 demonstrations with 25 sheep) picks the heuristic's action in 87 % of
-the states of its demonstrations, but once it drives itself it reaches states the
-demonstrations never show (it cannot stand still as the heuristic does within 3 r_a of a sheep,
-and small errors put it beside or inside the flock), and there it picks the heuristic's action in
-only 28 % of the states (30 episodes; worse than chance near the straggler): it pushes the flock
-the wrong way and almost never succeeds (0.00 at 25 sheep on the studies' evaluation episodes,
-heuristic 0.84). Four DAgger rounds of 40 learner episodes teach it
-those states (0.92). The relative encoding (:mod:`dogsim.encodings`) already clones well without
-DAgger (0.86) and, with it, herds 5 to 150 sheep at least as well as the heuristic.
+What it reaches (``python -m studies.bc_learning_curve``: 125 demonstrations with 25 sheep,
+three training seeds, the same 125 evaluation episodes of seed 1000 for every dog; the
+heuristic 0.840 on them). Plain cloning with the thesis's encoding, 80 epochs: 0.840 / 0.728 /
+0.728; the absolute coordinates are slow to learn (40 epochs gave 0.68 and 0.62 on development
+episodes of seed 100, see :class:`BCPolicy`) and the clone has
+nothing to recover with once it stands where the demonstrations never went. Four DAgger rounds
+of 40 learner episodes, 5 epochs each: 0.920 / 0.944 / 0.912, better than the heuristic itself.
+The relative encoding (:mod:`dogsim.encodings`), 20 epochs: 0.896 / 0.936 / 0.952 without
+DAgger, 0.920 / 0.936 / 0.952 with it; ``python -m studies.bc_generalisation`` tests them on 5
+to 150 sheep.
 
 >>> from dogsim.demos import collect_demonstrations
 >>> demos = collect_demonstrations(n_sheep=10, n_episodes=3, seed=0, max_steps=60)

@@ -21,8 +21,9 @@ gives it nothing to recover with; as the demonstrator, the snapped heuristic her
 the continuous one (0.87 on 60 of those episodes; the continuous one 0.83 on 125).
 
 Steps where the expert would stand still. Strömbom's dog stops while a sheep is closer than
-``3 r_a`` to it (about 5 % of the states of 25-sheep demonstrations); its desired direction
-still exists, and the snapped expert moves along it. Every sample carries the flag ``stopped``
+``3 r_a`` to it (about 5 % of the continuous heuristic's states with 25 sheep); its desired
+direction still exists, and the snapped expert moves along it, which brings it close to the
+flock more often (about 17 % of its states). Every sample carries the flag ``stopped``
 (the stop rule holds there), and ``stopped="skip"`` leaves those states out
 (``python -m studies.bc_learning_curve`` compares the two; :meth:`Demonstrations.select` makes
 either choice afterwards).

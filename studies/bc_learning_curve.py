@@ -12,10 +12,12 @@ heuristic dog demonstrates t episodes with N = 25 sheep (episodes 0..t-1 of seed
 :func:`dogsim.demos.collect_demonstrations`), a :class:`dogsim.bc.BCPolicy` with the thesis's
 network is trained on them (plain behavioural cloning), and it herds the same 125 evaluation
 episodes (seed 1000, never a training seed) for at most 500 steps. The error rate is
-1 - success (section 3.4). Epochs: E for t >= 40, E = :data:`dogsim.bc.DEFAULT_EPOCHS` of the
-encoding (80 for the thesis's, 20 for the relative one) unless ``--epochs`` sets it; with fewer
-demonstrations the epochs are scaled up (``ceil(E * 40 / t)``) so that every policy gets at
-least the gradient updates of t = 40, and the curve measures data, not optimisation.
+1 - success (section 3.4). Epochs: E = :data:`dogsim.bc.DEFAULT_EPOCHS` of the encoding (80 for
+the thesis's, 20 for the relative one) unless ``--epochs`` sets it, in two schedules: *fixed*, E
+for every t (fewer demonstrations are then also fewer gradient updates, as in a plain reading of
+the thesis), and *equal_updates*, ``max(E, ceil(E * 40 / t))``, so that every policy gets at
+least the gradient updates of t = 40 and the curve measures the data alone. The two share the
+cells with t >= 40.
 
 Beyond plain cloning, from the policy trained on t = 125 demonstrations of each seed, DAgger
 (:func:`dogsim.bc.dagger`) lets the learner drive for ``dagger_rounds`` rounds of 40 episodes
@@ -40,7 +42,7 @@ policy and evaluation), ``learning_curve.csv`` (mean and variance over seeds per
 ``report.md``; ``cache/`` holds one JSON (and the policy, ``.joblib``) per finished cell, so an
 interrupted run resumes (delete it to recompute).
 
-The defaults train 38 plain policies and 8 DAgger runs; ``summary.json`` records the run time and
+The defaults train 56 plain policies and 8 DAgger runs; ``summary.json`` records the run time and
 the CPU seconds of the cells (see the report of issue 5 for the measured figures).
 """
 
@@ -73,8 +75,10 @@ THESIS = {
         "collecting then driving to the goal (Fig. 3.3)"
     ),
 }
+#: the two epoch schedules of the plain-BC curve (see the module docstring)
+SCHEDULES = ("fixed", "equal_updates")
 #: bump when a cell's computation changes, so stale caches are not reused
-CELL_VERSION = 2
+CELL_VERSION = 2  # cells of both schedules share it: a spec holds its epochs
 
 
 @dataclass(frozen=True)
@@ -141,7 +145,7 @@ class LearningCurveConfig:
         config = self
         if self.quick:
             config = replace(
-                self, demos=(2, 4), seeds=(0, 1), n_sheep=6, epochs=2, reference_demos=2,
+                self, demos=(2, 4), seeds=(0, 1), n_sheep=6, epochs=2, reference_demos=4,
                 hidden_layer_sizes=(16,), eval_episodes=4, max_steps=40, dagger_demos=4,
                 dagger_rounds=1, dagger_episodes=3, dagger_epochs=1, stopped_seeds=(0,),
                 phase_demos=(4,), quick=False,
@@ -179,11 +183,15 @@ class LearningCurveConfig:
         for encoding in self.encodings:
             get_encoding(encoding)
 
-    def epochs_for(self, t: int, encoding: str) -> int:
-        """Training epochs for t demonstrations in ``encoding`` (scaled up below ``reference_demos``)."""
+    def epochs_for(self, t: int, encoding: str, schedule: str = "equal_updates") -> int:
+        """Training epochs for t demonstrations in ``encoding`` under ``schedule`` (:data:`SCHEDULES`)."""
         from dogsim.bc import default_epochs
 
         epochs = default_epochs(encoding) if self.epochs is None else self.epochs
+        if schedule == "fixed":
+            return epochs
+        if schedule != "equal_updates":
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
         return max(epochs, math.ceil(epochs * self.reference_demos / t))
 
 
@@ -288,9 +296,13 @@ def _specs(config: LearningCurveConfig) -> tuple[list[dict[str, Any]], list[dict
             "eval_seed": config.eval_seed,
             "max_steps": config.max_steps,
         }
-        for seed in config.seeds:
-            for t in config.demos:
-                plain.append({**common, "kind": "bc", "t": t, "seed": seed, "stopped": "keep", "epochs": config.epochs_for(t, encoding)})
+        for schedule in SCHEDULES:
+            for seed in config.seeds:
+                for t in config.demos:
+                    epochs = config.epochs_for(t, encoding, schedule)
+                    spec = {**common, "kind": "bc", "t": t, "seed": seed, "stopped": "keep", "epochs": epochs}
+                    if spec not in plain:  # at t >= reference_demos the two schedules are one cell
+                        plain.append(spec)
         for seed in config.stopped_seeds:
             t = config.dagger_demos
             plain.append({**common, "kind": "bc", "t": t, "seed": seed, "stopped": "skip", "epochs": config.epochs_for(t, encoding)})
@@ -334,13 +346,22 @@ def _run_cells(specs: list[dict[str, Any]], config: LearningCurveConfig, cache: 
 # -- tables and figures -------------------------------------------------------------------------
 
 
-def cells_table(cells: Sequence[dict[str, Any]]) -> pd.DataFrame:
-    """One row per cell (and per DAgger round): kind, t, labelled episodes, seed, success, error."""
+def cells_table(cells: Sequence[dict[str, Any]], config: LearningCurveConfig) -> pd.DataFrame:
+    """One row per cell and curve (and per DAgger round): kind, schedule, t, labelled episodes, seed, success, error.
+
+    A plain cell appears once for each epoch schedule it belongs to (both at t >=
+    ``reference_demos``); DAgger rows have the schedule ``"dagger"``.
+    """
     rows = []
     for cell in cells:
         s = cell["spec"]
-        entries = [(0, cell)] if s["kind"] == "bc" else [(r["round"], r) for r in cell["rounds"]]
-        for r, entry in entries:
+        if s["kind"] == "bc":
+            entries = [
+                (0, cell, schedule) for schedule in SCHEDULES if config.epochs_for(s["t"], s["encoding"], schedule) == s["epochs"]
+            ]
+        else:
+            entries = [(r["round"], r, "dagger") for r in cell["rounds"]]
+        for r, entry, schedule in entries:
             n = s["eval_episodes"]
             k = int(entry["n_success"])
             low, high = wilson_interval(k, n)
@@ -349,6 +370,7 @@ def cells_table(cells: Sequence[dict[str, Any]]) -> pd.DataFrame:
                 {
                     "encoding": s["encoding"],
                     "kind": s["kind"],
+                    "schedule": schedule,
                     "stopped": s["stopped"],
                     "t": s["t"],
                     "dagger_round": r,
@@ -363,15 +385,16 @@ def cells_table(cells: Sequence[dict[str, Any]]) -> pd.DataFrame:
                     "seconds": cell["seconds"],
                 }
             )
-    return pd.DataFrame(rows).sort_values(["encoding", "kind", "stopped", "labelled_episodes", "seed"]).reset_index(drop=True)
+    order = ["encoding", "kind", "schedule", "stopped", "labelled_episodes", "seed"]
+    return pd.DataFrame(rows).sort_values(order).reset_index(drop=True)
 
 
 def curve_table(cells: pd.DataFrame) -> pd.DataFrame:
-    """Mean, variance and standard deviation of the error over seeds per (encoding, kind, labelled episodes)."""
+    """Mean, variance and standard deviation of the error over seeds per (encoding, kind, schedule, labelled episodes)."""
     kept = cells[cells["stopped"] == "keep"]
-    grouped = kept.groupby(["encoding", "kind", "labelled_episodes"])["error_rate"]
-    table = grouped.agg(["mean", "var", "std", "count"]).reset_index()
-    table.columns = ["encoding", "kind", "labelled_episodes", "error_mean", "error_var", "error_sd", "n_seeds"]
+    keys = ["encoding", "kind", "schedule", "labelled_episodes"]
+    table = kept.groupby(keys)["error_rate"].agg(["mean", "var", "std", "count"]).reset_index()
+    table.columns = [*keys, "error_mean", "error_var", "error_sd", "n_seeds"]
     return table
 
 
@@ -394,31 +417,35 @@ def loglog_slope(t: np.ndarray, error: np.ndarray) -> dict[str, Any]:
 
 
 def learning_curve_figure(
-    cells: pd.DataFrame, curve: pd.DataFrame, fits: dict[str, dict[str, Any]], heuristic_error: float
+    cells: pd.DataFrame, curve: pd.DataFrame, fits: dict[str, dict[str, dict[str, Any]]], heuristic_error: float
 ) -> Figure:
     """Fig. 3.2: (a) error vs t, (b) log-log with the fitted slopes, (c) variance over seeds."""
     figure = Figure(figsize=(15, 4.6))
     a, b, c = figure.subplots(1, 3)
     colours = {"thesis": "tab:blue", "relative": "tab:red"}
-    markers = {"bc": ("o", "-", "plain BC"), "dagger": ("s", "--", "+ DAgger")}
+    styles = {
+        "fixed": ("o", "-", "plain BC, fixed epochs"),
+        "equal_updates": ("^", "-.", "plain BC, equal updates"),
+        "dagger": ("s", "--", "+ DAgger"),
+    }
     kept = cells[cells["stopped"] == "keep"]
-    for (encoding, kind), rows in curve.groupby(["encoding", "kind"]):
-        marker, line, what = markers[str(kind)]
+    for (encoding, kind, schedule), rows in curve.groupby(["encoding", "kind", "schedule"]):
+        marker, line, what = styles[str(schedule)]
         colour = colours.get(str(encoding), "tab:gray")
         label = f"{encoding}: {what}"
         x = rows["labelled_episodes"].to_numpy()
         a.errorbar(x, rows["error_mean"], yerr=rows["error_sd"].fillna(0), marker=marker, ls=line, color=colour,
                    capsize=3, label=label)
-        points = kept[(kept["kind"] == kind) & (kept["encoding"] == encoding)]
+        points = kept[(kept["schedule"] == schedule) & (kept["encoding"] == encoding)]
         a.scatter(points["labelled_episodes"], points["error_rate"], s=10, color=colour, alpha=0.4)
         positive = (rows["error_mean"] > 0).to_numpy()
         b.loglog(x[positive], rows["error_mean"].to_numpy()[positive], marker=marker, color=colour, ls="none", label=label)
         c.plot(x, rows["error_var"], marker=marker, ls=line, color=colour, label=label)
-        fit = fits.get(str(encoding)) if kind == "bc" else None
+        fit = fits.get(str(encoding), {}).get(str(schedule)) if kind == "bc" else None
         if fit is not None and fit.get("slope") is not None:
             grid = np.geomspace(x.min(), x.max(), 50)
-            b.loglog(grid, np.exp(fit["intercept"]) * grid ** fit["slope"], color=colour, lw=1,
-                     label=f"{encoding} fit: t^{fit['slope']:.2f}")
+            b.loglog(grid, np.exp(fit["intercept"]) * grid ** fit["slope"], color=colour, lw=1, ls=line,
+                     label=f"{encoding}, {schedule}: t^{fit['slope']:.2f}")
     for ax in (a, b):
         ax.axhline(heuristic_error, color="0.4", ls=":", label=f"heuristic ({heuristic_error:.3f})")
     bc = curve[curve["kind"] == "bc"]
@@ -487,28 +514,34 @@ def _markdown(summary: dict[str, Any], curve: pd.DataFrame, stopped: pd.DataFram
         "# Learning curve of behavioural cloning (thesis Figs. 3.2, 3.3)",
         "",
         f"{s['n_sheep']} sheep, network {tuple(s['hidden_layer_sizes'])}, training seeds {s['seeds']}, "
-        f"epochs per encoding and t (more below {s['reference_demos']} demonstrations): {summary['epochs_per_t']}; "
+        f"epochs per schedule, encoding and t: {summary['epochs_per_t']}; "
         f"evaluation on {s['eval_episodes']} episodes of seed {s['eval_seed']} within {s['max_steps']} steps, the "
         f"same episodes for every policy. Heuristic on those episodes: success {m['heuristic_success']:.3f} "
         f"(error {1 - m['heuristic_success']:.3f}). DAgger: from the policy trained on {s['dagger_demos']} "
         f"demonstrations, {s['dagger_rounds']} rounds of {s['dagger_episodes']} learner episodes labelled by the "
         f"heuristic, {s['dagger_epochs']} epochs after each.",
         "",
-        "| encoding | kind | expert-labelled episodes | mean error | sd over seeds | variance | seeds |",
+        "Schedules: *fixed*, the same epochs for every t (the thesis's protocol, as far as it says: fewer "
+        "demonstrations are also fewer gradient updates); *equal_updates*, more epochs below "
+        f"{s['reference_demos']} demonstrations, so that every policy gets at least the updates of t = "
+        f"{s['reference_demos']} and the curve measures the data alone.",
+        "",
+        "| encoding | schedule | expert-labelled episodes | mean error | sd over seeds | variance | seeds |",
         "|---|---|---:|---:|---:|---:|---:|",
     ]
     for row in curve.itertuples():
         var = "n/a" if pd.isna(row.error_var) else f"{row.error_var:.4f}"
         sd = "n/a" if pd.isna(row.error_sd) else f"{row.error_sd:.3f}"
         lines.append(
-            f"| {row.encoding} | {row.kind} | {row.labelled_episodes} | {row.error_mean:.3f} | {sd} | {var} | {row.n_seeds} |"
+            f"| {row.encoding} | {row.schedule} | {row.labelled_episodes} | {row.error_mean:.3f} | {sd} | {var} | {row.n_seeds} |"
         )
     lines += ["", "Log-log slope of the plain-BC mean error against t (least squares over the points with error > 0):", ""]
-    for encoding, fit in m["bc_fit"].items():
-        slope = "n/a" if fit["slope"] is None else f"{fit['slope']:.2f}" + (
-            f" ± {fit['slope_se']:.2f} (standard error)" if fit["slope_se"] is not None else ""
-        )
-        lines.append(f"* {encoding}: **{slope}** over {fit['n_points']} points (thesis: about -2)")
+    for encoding, by_schedule in m["bc_fit"].items():
+        for schedule, fit in by_schedule.items():
+            slope = "n/a" if fit["slope"] is None else f"{fit['slope']:.2f}" + (
+                f" ± {fit['slope_se']:.2f} (standard error)" if fit["slope_se"] is not None else ""
+            )
+            lines.append(f"* {encoding}, {schedule}: **{slope}** over {fit['n_points']} points (thesis: about -2)")
     lines += [
         "",
         "States where the heuristic stands still (its 3 r_a rule), kept (labelled with its desired direction) or "
@@ -542,12 +575,14 @@ def run(config: LearningCurveConfig | None = None) -> LearningCurveResult:
     plain_specs, dagger_specs = _specs(config)
     plain = _run_cells(plain_specs, config, cache, "plain behavioural cloning")
     daggers = _run_cells(dagger_specs, config, cache, "DAgger")
-    cells = cells_table(plain + daggers)
+    cells = cells_table(plain + daggers, config)
     curve = curve_table(cells)
-    fits = {}
+    fits: dict[str, dict[str, dict[str, Any]]] = {}
     for encoding in config.encodings:
-        rows = curve[(curve["kind"] == "bc") & (curve["encoding"] == encoding)]
-        fits[encoding] = loglog_slope(rows["labelled_episodes"].to_numpy(), rows["error_mean"].to_numpy())
+        for schedule in SCHEDULES:
+            rows = curve[(curve["schedule"] == schedule) & (curve["encoding"] == encoding)]
+            fit = loglog_slope(rows["labelled_episodes"].to_numpy(), rows["error_mean"].to_numpy())
+            fits.setdefault(encoding, {})[schedule] = fit
     heuristic = evaluate("heuristic", config.n_sheep, config.eval_episodes, config.eval_seed, config.max_steps)
 
     stopped_rows = []
@@ -574,7 +609,8 @@ def run(config: LearningCurveConfig | None = None) -> LearningCurveResult:
     for encoding in config.encodings:
         phases: dict[str, dict[str, Any]] = {"heuristic": heuristic_phases}
         for spec in plain_specs:
-            if spec["encoding"] == encoding and spec["seed"] == first and spec["stopped"] == "keep" and spec["t"] in config.phase_demos:
+            if (spec["encoding"] == encoding and spec["seed"] == first and spec["stopped"] == "keep"
+                    and spec["t"] in config.phase_demos and spec["epochs"] == config.epochs_for(spec["t"], encoding, "fixed")):
                 policy = BCPolicy.load(_key_path(cache, spec).with_suffix(".joblib"))
                 phases[f"plain BC ({encoding}), {spec['t']} demonstrations"] = _phase_curves(policy, config)
         for spec in dagger_specs:
@@ -602,7 +638,10 @@ def run(config: LearningCurveConfig | None = None) -> LearningCurveResult:
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()}
     summary = {
         "settings": settings,
-        "epochs_per_t": {e: {str(t): config.epochs_for(t, e) for t in config.demos} for e in config.encodings},
+        "epochs_per_t": {
+            schedule: {e: {str(t): config.epochs_for(t, e, schedule) for t in config.demos} for e in config.encodings}
+            for schedule in SCHEDULES
+        },
         "thesis": THESIS,
         "measured": {
             "heuristic_success": heuristic.success_rate,
@@ -618,7 +657,7 @@ def run(config: LearningCurveConfig | None = None) -> LearningCurveResult:
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "report.md").write_text(_markdown(summary, curve, stopped))
     print(curve.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
-    slopes = {e: f["slope"] for e, f in fits.items()}
+    slopes = {f"{e} {k}": f["slope"] for e, by in fits.items() for k, f in by.items()}
     log("bc_learning_curve", config.verbose, f"log-log slopes of plain BC: {slopes}; done in {seconds:.1f} s; files in {out}")
     return LearningCurveResult(config, out, {"cells": cells, "curve": curve, "stopped": stopped}, figures, summary, seconds)
 

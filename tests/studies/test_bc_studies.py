@@ -37,9 +37,15 @@ def test_the_learning_curve_study_writes_its_files(learning_curve):
     assert summary["thesis"]["learning_curve_slope"] == -2.0
     assert {"bc_fit", "heuristic_success", "curve", "stopped_states", "phases"} <= set(summary["measured"])
     cells = pd.read_csv(out / "cells.csv")
-    # per encoding: 2 t x 2 seeds plain, 1 skip; 3 DAgger runs with 1 round each
+    # per encoding and seed: t = 2 under each schedule, t = 4 shared by both (a row per schedule);
+    # t = 4 without the stopped states (seed 0, both schedules); 3 DAgger runs with 1 round each
     assert set(cells["encoding"]) == {"thesis", "relative"}
-    assert (cells["kind"] == "bc").sum() == 2 * 5 and (cells["kind"] == "dagger").sum() == 2 * 3
+    assert set(cells["schedule"]) == {"fixed", "equal_updates", "dagger"}
+    assert (cells["kind"] == "bc").sum() == 2 * (2 * 4 + 2) and (cells["kind"] == "dagger").sum() == 2 * 3
+    shared = cells[(cells["kind"] == "bc") & (cells["t"] == 4) & (cells["stopped"] == "keep")]
+    assert shared.groupby(["encoding", "seed"])["success_rate"].nunique().eq(1).all()
+    fixed, equal = (cells[(cells["t"] == 2) & (cells["schedule"] == k)]["epochs"] for k in ("fixed", "equal_updates"))
+    assert set(fixed) == {2} and set(equal) == {4}
     assert set(cells.loc[cells["kind"] == "dagger", "labelled_episodes"]) == {4 + 3}
     assert ((cells["error_rate"] - (1 - cells["success_rate"])).abs() < 1e-12).all()
     assert "Log-log slope" in (out / "report.md").read_text()
@@ -83,7 +89,7 @@ def test_the_learning_curve_slope_recovers_a_power_law():
 
 def test_the_curve_averages_over_seeds():
     cells = pd.DataFrame(
-        {"encoding": "thesis", "kind": "bc", "stopped": "keep", "labelled_episodes": [5, 5, 10, 10],
+        {"encoding": "thesis", "kind": "bc", "schedule": "fixed", "stopped": "keep", "labelled_episodes": [5, 5, 10, 10],
          "error_rate": [0.8, 0.6, 0.5, 0.5]}
     )
     curve = curve_table(cells)
@@ -115,6 +121,9 @@ def test_bad_settings_are_refused_by_name():
     default = LearningCurveConfig()
     assert default.epochs_for(5, "relative") == 160 and default.epochs_for(125, "relative") == 20
     assert default.epochs_for(125, "thesis") == 80 and LearningCurveConfig(epochs=10).epochs_for(20, "thesis") == 20
+    assert default.epochs_for(5, "thesis", "fixed") == 80
+    with pytest.raises(ValueError, match="schedule must be one of"):
+        default.epochs_for(5, "thesis", "adaptive")
 
 
 def test_the_benchmark_reports_its_stages_threads_and_load():
