@@ -49,13 +49,10 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from forcefit.selection import METRICS, ablation, bootstrap_coefficients
+from studies._common import Cache, Progress, fmt, json_ready, records
 from studies.model_selection import (
-    Cache,
-    Progress,
     harem_model,
     harem_setup,
-    json_ready,
-    records,
     save_figure,
     sheep_model,
     sheep_setup,
@@ -391,12 +388,6 @@ def run(config: Config | None = None) -> Result:
     return result
 
 
-def _fmt(value: Any, digits: int = 3) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "n/a"
-    return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
-
-
 def _ablation_lines(part: dict[str, Any]) -> list[str]:
     lines = [
         "| term | metric | full | without | worse by | interval | needed |",
@@ -404,8 +395,8 @@ def _ablation_lines(part: dict[str, Any]) -> list[str]:
     ]
     for r in part["ablation"]:
         lines.append(
-            f"| {r['term']} | {r['metric']} | {_fmt(r['full'], 4)} | {_fmt(r['ablated'], 4)} | "
-            f"{_fmt(r['degradation'], 4)} | {_fmt(r['low'], 4)} to {_fmt(r['high'], 4)} | "
+            f"| {r['term']} | {r['metric']} | {fmt(r['full'], 4)} | {fmt(r['ablated'], 4)} | "
+            f"{fmt(r['degradation'], 4)} | {fmt(r['low'], 4)} to {fmt(r['high'], 4)} | "
             f"{'yes' if r['degrades'] else 'no'} |"
         )
     return lines
@@ -422,9 +413,9 @@ def report(summary: dict[str, Any]) -> str:
         if attraction:
             lines += [
                 "",
-                f"Without the attraction the held-out RMSE goes from {_fmt(attraction['rmse_full_bl'], 2)} "
-                f"to {_fmt(attraction['rmse_without_bl'], 2)} BL (change {_fmt(attraction['change_bl'], 2)}, "
-                f"interval {_fmt(attraction['interval_bl'][0], 2)} to {_fmt(attraction['interval_bl'][1], 2)}); "
+                f"Without the attraction the held-out RMSE goes from {fmt(attraction['rmse_full_bl'], 2)} "
+                f"to {fmt(attraction['rmse_without_bl'], 2)} BL (change {fmt(attraction['change_bl'], 2)}, "
+                f"interval {fmt(attraction['interval_bl'][0], 2)} to {fmt(attraction['interval_bl'][1], 2)}); "
                 f"the thesis: {THESIS['rmse_shared_mean_bl']} to {THESIS['rmse_without_attraction_mean_bl']} BL "
                 "(in-sample, on its own data).",
             ]
@@ -450,8 +441,8 @@ def report(summary: dict[str, Any]) -> str:
         lines += ["", "| term | estimate | interval | Strömbom |", "|---|---:|---|---:|"]
         for r in sheep["coefficients"]:
             lines.append(
-                f"| {r['term']} | {_fmt(r['estimate'])} | {_fmt(r['low'])} to {_fmt(r['high'])} | "
-                f"{_fmt(r.get('true'))} |"
+                f"| {r['term']} | {fmt(r['estimate'])} | {fmt(r['low'])} to {fmt(r['high'])} | "
+                f"{fmt(r.get('true'))} |"
             )
         lines += ["", "![sheep ablation](sheep_ablation.png)", "", "![sheep coefficients](sheep_coefficients.png)", ""]
     lines += [f"Run time {summary['seconds']} s.", ""]

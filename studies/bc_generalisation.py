@@ -58,7 +58,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from dogsim.evaluate import wilson_interval
-from studies._common import digest, log, markdown_table, write_json_atomically
+from studies._common import digest, log, markdown_table, run_cells, write_json_atomically
 
 #: the thesis's statements (sections 3.4.1-3.4.2) beside which the numbers are reported
 THESIS = {
@@ -314,28 +314,16 @@ def _policy_specs(config: GeneralisationConfig) -> dict[str, Any]:
     return {"fig3_4": fig34, "fig3_5": fig35, "fig3_6": fig36, "reference_sheep": reference}
 
 
+def _cells(function: Any, argument_lists: list[tuple[Any, ...]], config: GeneralisationConfig, stage: str,
+           describe: Any) -> list[dict[str, Any]]:
+    return run_cells("bc_generalisation", function, argument_lists, config.n_jobs, config.verbose, stage, describe)
+
+
 def _unique(specs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     seen: dict[str, dict[str, Any]] = {}
     for spec in specs:
         seen.setdefault(digest(spec), spec)
     return list(seen.values())
-
-
-def _parallel(function: Any, argument_lists: list[tuple[Any, ...]], config: GeneralisationConfig, stage: str,
-              describe: Any) -> list[dict[str, Any]]:
-    from joblib import Parallel, delayed
-
-    if not argument_lists:
-        return []
-    log("bc_generalisation", config.verbose, f"{stage}: {len(argument_lists)} cells on {config.n_jobs} worker(s)")
-    results = []
-    for record in Parallel(n_jobs=config.n_jobs, return_as="generator_unordered")(
-        delayed(function)(*args) for args in argument_lists
-    ):
-        results.append(record)
-        how = "cached" if record["cached"] else f"{record['seconds']:.0f} s"
-        log("bc_generalisation", config.verbose, f"  [{len(results)}/{len(argument_lists)}] {describe(record)} ({how})")
-    return results
 
 
 # -- tables and figures ---------------------------------------------------------------------------
@@ -438,8 +426,8 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
     def describe_policy(record: dict[str, Any]) -> str:
         return f"{record['name']}: {record['n_samples']} samples, {record['epochs']} epochs"
 
-    records = _parallel(_train_policy, [(s, str(cache)) for s in plain], config, "plain behavioural cloning", describe_policy)
-    records += _parallel(_train_policy, [(s, str(cache)) for s in daggers], config, "DAgger", describe_policy)
+    records = _cells(_train_policy, [(s, str(cache)) for s in plain], config, "plain behavioural cloning", describe_policy)
+    records += _cells(_train_policy, [(s, str(cache)) for s in daggers], config, "DAgger", describe_policy)
 
     settings = {"version": CELL_VERSION, "eval_episodes": config.eval_episodes, "eval_seed": config.eval_seed,
                 "max_steps": config.max_steps}
@@ -451,7 +439,7 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
         cells[("heuristic", n)] = (None, n)
     # the long evaluations first, so that the workers finish together
     order = sorted(cells.values(), key=lambda c: -c[1])
-    evaluated = _parallel(
+    evaluated = _cells(
         _evaluate_cell, [(spec, n, settings, str(cache)) for spec, n in order], config, "evaluation",
         lambda r: f"{r['name']} on {r['n_sheep']} sheep: success {np.mean(r['success']):.3f}",
     )

@@ -63,7 +63,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from dogsim.evaluate import wilson_interval
-from studies._common import digest, log, markdown_table, write_json_atomically
+from studies._common import digest, log, markdown_table, run_cells, write_json_atomically
 
 #: the thesis's claims (section 3.4) that this study measures
 THESIS = {
@@ -321,26 +321,15 @@ def _specs(config: LearningCurveConfig) -> tuple[list[dict[str, Any]], list[dict
 
 
 def _run_cells(specs: list[dict[str, Any]], config: LearningCurveConfig, cache: Path, stage: str) -> list[dict[str, Any]]:
-    from joblib import Parallel, delayed
-
-    if not specs:
-        return []
-    log("bc_learning_curve", config.verbose, f"{stage}: {len(specs)} cells on {config.n_jobs} worker(s)")
-    out: list[dict[str, Any]] = []
-    jobs = Parallel(n_jobs=config.n_jobs, return_as="generator_unordered")(
-        delayed(_train_cell)(spec, str(cache)) for spec in specs
-    )
-    for cell in jobs:
-        out.append(cell)
+    def describe(cell: dict[str, Any]) -> str:
         s = cell["spec"]
-        how = "cached" if cell["cached"] else f"{cell['seconds']:.0f} s"
-        log(
-            "bc_learning_curve",
-            config.verbose,
-            f"  [{len(out)}/{len(specs)}] {s['kind']} {s['encoding']} t={s['t']} seed={s['seed']} stopped={s['stopped']}: "
-            f"success {cell['success_rate']:.3f} ({how})",
+        return (
+            f"{s['kind']} {s['encoding']} t={s['t']} seed={s['seed']} stopped={s['stopped']}: "
+            f"success {cell['success_rate']:.3f}"
         )
-    return out
+
+    arguments = [(spec, str(cache)) for spec in specs]
+    return run_cells("bc_learning_curve", _train_cell, arguments, config.n_jobs, config.verbose, stage, describe)
 
 
 # -- tables and figures -------------------------------------------------------------------------

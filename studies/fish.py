@@ -89,8 +89,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -119,6 +118,7 @@ from forcefit.terms import (
     unit_vectors,
     zone_gate,
 )
+from studies._common import Progress, json_ready
 
 #: the zebrafish recording inside trajectorytools
 ZEBRAFISH_FILE = "test_trajectories_idtrackerai.npy"
@@ -1357,39 +1357,6 @@ def cutoff_figure(choice: CutoffChoice, units: str) -> Figure:
 
 
 # -- the study ------------------------------------------------------------------------------------
-class _Progress:
-    def __init__(self, verbose: bool) -> None:
-        self.verbose = verbose
-        self.timings: dict[str, float] = {}
-
-    @contextmanager
-    def step(self, name: str) -> Iterator[None]:
-        if self.verbose:
-            print(f"[fish] {name} ...", end="", flush=True)
-        start = time.perf_counter()
-        yield
-        seconds = time.perf_counter() - start
-        self.timings[name] = round(seconds, 3)
-        if self.verbose:
-            print(f" {seconds:.2f} s", flush=True)
-
-
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _json_ready(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
 def nested_cross_validation(
     candidates: _Candidates,
     blocks: list[TrajectorySet],
@@ -1462,7 +1429,7 @@ def run(config: FishConfig | None = None) -> FishResult:
     config = FishConfig() if config is None else config
     config.validate()
     start = time.perf_counter()
-    progress = _Progress(config.verbose)
+    progress = Progress("fish", config.verbose)
     out = Path(config.out)
     result = FishResult(config=config, out=out)
     tables, figures = result.tables, result.figures
@@ -1665,7 +1632,7 @@ def run(config: FishConfig | None = None) -> FishResult:
     result.seconds = time.perf_counter() - start
     summary["seconds"] = round(result.seconds, 2)
     summary["timings_s"] = progress.timings
-    result.summary = _json_ready(summary)
+    result.summary = json_ready(summary)
     (out / "summary.json").write_text(json.dumps(result.summary, indent=2))
     (out / "report.md").write_text(report(result.summary, figures))
     if config.verbose:

@@ -75,8 +75,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -100,7 +99,7 @@ from forcefit.preprocess import lowpass as butterworth
 from forcefit.synthetic import HaremTruth
 from forcefit.synthetic import harem as synthetic_harem
 from forcefit.synthetic import summary as data_summary
-from studies.model_selection import json_ready
+from studies._common import Progress, json_ready
 
 #: the thesis's numbers (sections 4.4 and 4.5); Tables 4.1 and 4.2 are images in the thesis,
 #: so their values are not reproduced here
@@ -851,28 +850,6 @@ def recovery_figure(table: pd.DataFrame, colours: dict[str, Any]) -> Figure:
 
 
 # -- the study ------------------------------------------------------------------------------------
-class _Progress:
-    def __init__(self, verbose: bool) -> None:
-        self.verbose = verbose
-        self.timings: dict[str, float] = {}
-
-    @contextmanager
-    def step(self, name: str) -> Iterator[None]:
-        if self.verbose:
-            print(f"[harem] {name} ...", end="", file=sys.stderr, flush=True)
-        start = time.perf_counter()
-        try:
-            yield
-        except BaseException:
-            if self.verbose:
-                print(" failed", file=sys.stderr, flush=True)
-            raise
-        seconds = time.perf_counter() - start
-        self.timings[name] = round(seconds, 3)
-        if self.verbose:
-            print(f" {seconds:.2f} s", file=sys.stderr, flush=True)
-
-
 def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None) -> HaremResult:
     """Run the chapter-4 study and write every figure and table to ``config.out``.
 
@@ -891,7 +868,7 @@ def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None)
     config = HaremConfig() if config is None else config
     config.validate()
     start = time.perf_counter()
-    progress = _Progress(config.verbose)
+    progress = Progress("harem", config.verbose, stream="stderr")
     out = Path(config.out)
     result = HaremResult(config=config, out=out)
     tables, figures = result.tables, result.figures

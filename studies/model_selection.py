@@ -42,18 +42,15 @@ The helpers :func:`harem_setup`, :func:`sheep_setup`, :class:`Cache`, :class:`Pr
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import joblib
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
@@ -72,6 +69,7 @@ from forcefit.selection import (
 )
 from forcefit.synthetic import HaremTruth
 from forcefit.terms import HerderRepulsion, Inertia, Synchronisation
+from studies._common import Cache, Progress, fmt, json_ready, records
 
 NAME = "model_selection"
 
@@ -97,86 +95,6 @@ THESIS = {
 
 
 # -- shared helpers -----------------------------------------------------------------------------
-class Progress:
-    """Print every step of a study with its duration, and keep the timings."""
-
-    def __init__(self, name: str, verbose: bool = True) -> None:
-        self.name = name
-        self.verbose = verbose
-        self.timings: dict[str, float] = {}
-
-    def say(self, message: str) -> None:
-        if self.verbose:
-            print(f"[{self.name}] {message}", flush=True)
-
-    @contextmanager
-    def step(self, name: str) -> Iterator[None]:
-        if self.verbose:
-            print(f"[{self.name}] {name} ...", end="", flush=True)
-        start = time.perf_counter()
-        yield
-        seconds = time.perf_counter() - start
-        self.timings[name] = round(seconds, 3)
-        if self.verbose:
-            print(f" {seconds:.2f} s", flush=True)
-
-
-class Cache:
-    """Finished steps on disk, keyed by the settings that produce them.
-
-    ``Cache(directory, settings).get(name, compute)`` returns the stored value of ``name`` when
-    it was computed with the same settings, and otherwise computes, stores and returns it.
-    ``directory=None`` caches nothing.
-    """
-
-    def __init__(self, directory: Path | None, settings: dict[str, Any]) -> None:
-        self.directory = directory
-        text = json.dumps(json_ready(settings), sort_keys=True)
-        self.key = hashlib.sha1(text.encode()).hexdigest()[:12]
-
-    def path(self, name: str) -> Path | None:
-        return None if self.directory is None else self.directory / f"{name}-{self.key}.joblib"
-
-    def get(self, name: str, compute: Callable[[], Any]) -> Any:
-        path = self.path(name)
-        if path is not None and path.exists():
-            return joblib.load(path)
-        value = compute()
-        if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            partial = path.with_suffix(".partial")
-            joblib.dump(value, partial)
-            partial.replace(path)
-        return value
-
-
-def json_ready(value: Any) -> Any:
-    """Nested dicts and lists of plain JSON types (NaN -> None, paths -> str)."""
-    if isinstance(value, dict):
-        return {str(k): json_ready(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_ready(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return json_ready(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
-def records(table: pd.DataFrame, digits: int = 6) -> list[dict[str, Any]]:
-    """A table as JSON-ready records, floats rounded."""
-    out = []
-    for row in table.to_dict(orient="records"):
-        out.append(
-            {k: (round(v, digits) if isinstance(v, float) and math.isfinite(v) else v) for k, v in row.items()}
-        )
-    return json_ready(out)
-
-
 def save_figure(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=120, bbox_inches="tight")
     return path
@@ -639,12 +557,6 @@ def run(config: Config | None = None) -> Result:
     return result
 
 
-def _fmt(value: Any, digits: int = 3) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "n/a"
-    return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
-
-
 def report(summary: dict[str, Any]) -> str:
     """``report.md``: the ranking tables, the grid-search winners, the figures."""
     lines = ["# Model selection on held-out instances", ""]
@@ -659,9 +571,9 @@ def report(summary: dict[str, Any]) -> str:
         ]
         for r in harem["comparison"]:
             lines.append(
-                f"| {r['rank']} | {r['library']} | {_fmt(r['rmse_mean'])} | {_fmt(r['rmse_se'])} | "
-                f"{_fmt(r['delta'])} | {_fmt(r['delta_se'])} | {_fmt(r['directional_error_mean'])} | "
-                f"{_fmt(r['r2_mean'], 4)} | {_fmt(r['delta_aic'], 0)} | {_fmt(r['delta_bic'], 0)} |"
+                f"| {r['rank']} | {r['library']} | {fmt(r['rmse_mean'])} | {fmt(r['rmse_se'])} | "
+                f"{fmt(r['delta'])} | {fmt(r['delta_se'])} | {fmt(r['directional_error_mean'])} | "
+                f"{fmt(r['r2_mean'], 4)} | {fmt(r['delta_aic'], 0)} | {fmt(r['delta_bic'], 0)} |"
             )
         gs = harem["grid_search"]
         lines += [
@@ -670,7 +582,7 @@ def report(summary: dict[str, Any]) -> str:
             f"best by AIC: {harem['best_by_aic']}, by BIC: {harem['best_by_bic']}, by R²: "
             f"{harem['best_by_r2']}.",
             "",
-            f"GridSearchCV ({gs['scoring']}): best {gs['best_params']} (score {_fmt(gs['best_score'], 4)}); "
+            f"GridSearchCV ({gs['scoring']}): best {gs['best_params']} (score {fmt(gs['best_score'], 4)}); "
             f"true repulsion radius {gs['true_repulsion_radius']} BL. Repulsion radius by held-out "
             f"rollout RMSE: {harem['radius_sweep']['best_radius']} BL.",
             "",
@@ -691,15 +603,15 @@ def report(summary: dict[str, Any]) -> str:
         ]
         for r in sheep["comparison"]:
             lines.append(
-                f"| {r['rank']} | {r['library']} | {_fmt(r['step_directional_error_mean'], 4)} | "
-                f"{_fmt(r['step_directional_error_se'], 4)} | {_fmt(r['delta'], 4)} | "
-                f"{_fmt(r['delta_se'], 4)} | {_fmt(r['delta_aic'], 0)} | {_fmt(r['delta_bic'], 0)} |"
+                f"| {r['rank']} | {r['library']} | {fmt(r['step_directional_error_mean'], 4)} | "
+                f"{fmt(r['step_directional_error_se'], 4)} | {fmt(r['delta'], 4)} | "
+                f"{fmt(r['delta_se'], 4)} | {fmt(r['delta_aic'], 0)} | {fmt(r['delta_bic'], 0)} |"
             )
         gs = sheep["grid_search"]
         lines += [
             "",
             f"GridSearchCV ({gs['scoring']}): best {gs['best_params']} (score "
-            f"{_fmt(gs['best_score'], 4)}); Strömbom's radii {gs['true_radii']}.",
+            f"{fmt(gs['best_score'], 4)}); Strömbom's radii {gs['true_radii']}.",
             "",
             "![sheep comparison](sheep_comparison.png)",
             "",
