@@ -375,21 +375,23 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         """The policy's encoding of every episode of ``state``, shape (n_episodes, n_features)."""
         return get_encoding(self.encoding)(state)
 
+    def _proba(self, X: Any, name: str) -> np.ndarray:
+        self._check_fitted()
+        X = self._check_observations(X, name)
+        _prime_blas()
+        return np.asarray(self.pipeline_.predict_proba(X), dtype=float)
+
     def predict_proba(self, X: Observations) -> np.ndarray:
         """Probability of each of the eight actions, shape (n_samples, 8)."""
-        self._check_fitted()
-        X = self._check_observations(X)
-        _prime_blas()
-        proba = self.pipeline_.predict_proba(X)
-        return np.asarray(proba, dtype=float)
+        return self._proba(X, "X")
 
     def predict(self, X: Observations) -> Actions:
         """The most probable action of each sample, shape (n_samples,) (ties to the lower index)."""
-        return np.argmax(self.predict_proba(X), axis=1).astype(np.intp)
+        return np.argmax(self._proba(X, "X"), axis=1).astype(np.intp)
 
     def act(self, observations: Observations) -> Actions:
         """Actions for a batch of observations (one network call for all of them), shape (n_episodes,)."""
-        return self.predict(self._check_observations(observations, "observations"))
+        return np.argmax(self._proba(observations, "observations"), axis=1).astype(np.intp)
 
     def __call__(self, observations: Observations) -> Actions:
         return self.act(observations)

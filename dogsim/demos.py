@@ -247,6 +247,29 @@ class SnappedExpert:
         return DogCommand(state.config.dog_speed * direction, direction, own.collecting, own.target)
 
 
+class _Remembered:
+    """A controller that computes its command once per state object.
+
+    Within one step of :func:`dogsim.runner.run` the expert is asked three times about the same
+    state (to drive, to label, and whether its stop rule holds); the runner makes a new state
+    object every step, and this one is held, so its identity cannot be reused while remembered.
+    """
+
+    def __init__(self, controller: Any) -> None:
+        self.controller = controller
+        self._state: HerdingState | None = None
+        self._command: DogCommand | None = None
+
+    def __repr__(self) -> str:
+        return repr(self.controller)
+
+    def command(self, state: HerdingState) -> DogCommand:
+        if state is not self._state or self._command is None:
+            self._command = self.controller.command(state)
+            self._state = state
+        return self._command
+
+
 class _Mixture:
     """Per episode and step, the expert's move with probability ``beta``, else the learner's."""
 
@@ -325,6 +348,8 @@ def label_states(
     if isinstance(beta, bool) or not isinstance(beta, numbers.Real) or not 0.0 <= float(beta) <= 1.0:
         raise ValueError(f"beta must be a number in [0, 1], got {beta!r}")
     expert = HeuristicDog() if expert is None else as_controller(expert)
+    if not isinstance(expert, _Remembered):
+        expert = _Remembered(expert)
     driver = as_controller(driver)
     if float(beta) > 0.0 and driver is not expert:
         rng = np.random.default_rng(np.random.SeedSequence([seed, round, 0x6D6978]))
@@ -419,9 +444,9 @@ def collect_demonstrations(
     >>> demos.observations.shape, demos.actions.shape
     ((100, 10), (100,))
     """
-    expert = HeuristicDog() if expert is None else as_controller(expert)
     if not isinstance(discrete, bool | np.bool_):
         raise ValueError(f"discrete must be True or False, got {discrete!r}")
+    expert = _Remembered(HeuristicDog() if expert is None else as_controller(expert))
     demonstrations, _ = label_states(
         SnappedExpert(expert) if discrete else expert,
         n_sheep,
