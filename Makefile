@@ -9,7 +9,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export MPLBACKEND ?= Agg
 
-.PHONY: run test lint bench clean
+.PHONY: run full test lint bench docs clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is needed, found " + sys.version.split()[0])'
@@ -18,8 +18,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# the whole reproduction at reduced sizes, on built-in defaults (under 10 minutes on 2 cores)
 run: $(STAMP)
-	$(BIN)/python -m studies reproduce --out results
+	$(BIN)/python -m studies reproduce --quick --out results
+
+# the thesis's sizes (125 evaluation runs, 5-150 sheep, ...): about an hour on 2 cores
+full: $(STAMP)
+	$(BIN)/python -m studies reproduce --full --out results/full
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2
@@ -29,6 +34,14 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m studies.performance all
+
+DOCS_STAMP := $(VENV)/.installed-docs
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(BIN)/mkdocs build --strict
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -1,4 +1,9 @@
-"""Small pieces that several studies share: progress, caches, JSON-ready values, tables."""
+"""Small pieces that several studies share: progress, caches, JSON-ready values, tables.
+
+Progress goes through one *reporter*: by default every message is a line on stderr (or the
+stream a :class:`Progress` names); ``python -m studies reproduce`` installs progress bars with
+:func:`reporting`, and the same messages then scroll above the bars.
+"""
 
 from __future__ import annotations
 
@@ -9,12 +14,48 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
 import joblib
 import numpy as np
 import pandas as pd
+
+
+class Reporter:
+    """Where a study's progress goes; this base class prints each message as a line on stderr.
+
+    ``stage(name, total)`` announces a sweep of ``total`` cells (``None``: a sequence of steps of
+    unknown length) and ``advance()`` counts one finished cell or step.
+    """
+
+    def message(self, text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    def stage(self, name: str, total: int | None) -> None:
+        """A new stage of the running study."""
+
+    def advance(self, n: int = 1) -> None:
+        """``n`` more cells or steps of the current stage are done."""
+
+
+_REPORTER: ContextVar[Reporter | None] = ContextVar("studies_reporter", default=None)
+
+
+@contextmanager
+def reporting(reporter: Reporter) -> Iterator[Reporter]:
+    """Send the progress of every study run inside the block to ``reporter``."""
+    token = _REPORTER.set(reporter)
+    try:
+        yield reporter
+    finally:
+        _REPORTER.reset(token)
+
+
+def reporter() -> Reporter | None:
+    """The reporter installed by :func:`reporting`, or ``None``."""
+    return _REPORTER.get()
 
 
 class Progress:
@@ -37,22 +78,34 @@ class Progress:
 
     def say(self, message: str) -> None:
         if self.verbose:
-            self._print(f"[{self.name}] {message}")
+            sink = reporter()
+            if sink is None:
+                self._print(f"[{self.name}] {message}")
+            else:
+                sink.message(f"[{self.name}] {message}")
 
     @contextmanager
     def step(self, name: str) -> Iterator[None]:
-        if self.verbose:
+        sink = reporter() if self.verbose else None
+        if sink is not None:
+            sink.stage(name, None)
+        elif self.verbose:
             self._print(f"[{self.name}] {name} ...", end="")
         start = time.perf_counter()
         try:
             yield
         except BaseException:
-            if self.verbose:
+            if sink is not None:
+                sink.message(f"[{self.name}] {name} ... failed")
+            elif self.verbose:
                 self._print(" failed")
             raise
         seconds = time.perf_counter() - start
         self.timings[name] = round(seconds, 3)
-        if self.verbose:
+        if sink is not None:
+            sink.message(f"[{self.name}] {name} ... {seconds:.2f} s")
+            sink.advance()
+        elif self.verbose:
             self._print(f" {seconds:.2f} s")
 
 
@@ -119,9 +172,22 @@ class Cache:
 
 
 def log(study: str, verbose: bool, message: str) -> None:
-    """Print ``[study] message`` on stderr (progress of a long run) when ``verbose``."""
+    """Report ``[study] message`` (a line on stderr without a reporter) when ``verbose``."""
     if verbose:
-        print(f"[{study}] {message}", file=sys.stderr, flush=True)
+        (reporter() or Reporter()).message(f"[{study}] {message}")
+
+
+class _OneThread:
+    """``function(*args)`` with one BLAS/OpenMP thread: the same bits in any process layout."""
+
+    def __init__(self, function: Callable[..., Any]) -> None:
+        self.function = function
+
+    def __call__(self, *args: Any) -> Any:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1):
+            return self.function(*args)
 
 
 def run_cells(
@@ -135,23 +201,43 @@ def run_cells(
 ) -> list[dict[str, Any]]:
     """``function(*arguments)`` for every entry of ``argument_lists`` on ``n_jobs`` joblib workers.
 
+    The workers are those of the active joblib backend (``joblib.parallel_config``: loky
+    processes by default, a dask cluster under ``python -m studies reproduce --backend dask``).
+    Every cell runs with one BLAS thread, so its numbers do not depend on the worker count.
     Results come back as they finish (a line of progress each, from ``describe(result)``, with
-    ``"cached"`` or the cell's ``"seconds"``); ``function`` must live in an importable module and
-    return a dict with ``cached`` and ``seconds``.
+    ``"cached"`` or the cell's ``"seconds"``) and are returned in the order of
+    ``argument_lists``; ``function`` must live in an importable module and return a dict with
+    ``cached`` and ``seconds``.
     """
     from joblib import Parallel, delayed
 
     if not argument_lists:
         return []
+    sink = reporter() if verbose else None
+    if sink is not None:
+        sink.stage(stage, len(argument_lists))
     log(study, verbose, f"{stage}: {len(argument_lists)} cells on {n_jobs} worker(s)")
-    results: list[dict[str, Any]] = []
-    for record in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
-        delayed(function)(*args) for args in argument_lists
+    done: dict[int, dict[str, Any]] = {}
+    cell = _Numbered(_OneThread(function))
+    for index, record in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
+        delayed(cell)(index, args) for index, args in enumerate(argument_lists)
     ):
-        results.append(record)
+        done[index] = record
         how = "cached" if record["cached"] else f"{record['seconds']:.0f} s"
-        log(study, verbose, f"  [{len(results)}/{len(argument_lists)}] {describe(record)} ({how})")
-    return results
+        log(study, verbose, f"  [{len(done)}/{len(argument_lists)}] {describe(record)} ({how})")
+        if sink is not None:
+            sink.advance()
+    return [done[index] for index in range(len(argument_lists))]
+
+
+class _Numbered:
+    """``(index, function(*args))``: lets unordered results be put back in order."""
+
+    def __init__(self, function: Callable[..., Any]) -> None:
+        self.function = function
+
+    def __call__(self, index: int, args: tuple[Any, ...]) -> tuple[int, Any]:
+        return index, self.function(*args)
 
 
 def digest(spec: Any) -> str:
@@ -159,13 +245,60 @@ def digest(spec: Any) -> str:
     return hashlib.sha1(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:10]
 
 
-def write_json_atomically(path: Path, record: Any) -> None:
+def write_json_atomically(path: Path, record: Any, indent: int | None = None) -> None:
     """Write ``record`` as JSON to ``path`` through a temporary file, so a killed run leaves no half file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_suffix(".part")
-    partial.write_text(json.dumps(record))
+    partial = path.with_name(path.name + ".part")
+    partial.write_text(json.dumps(record, indent=indent, ensure_ascii=False) + ("\n" if indent else ""))
     partial.replace(path)
+
+
+#: keys of a summary that describe one run rather than its results: wall and CPU times (any key
+#: containing "seconds" or starting with "timings"), where the files went, whether a cell came
+#: from the cache, how many workers ran it and whether it printed progress
+RUN_KEYS = ("seconds", "timings", "cached", "out", "n_jobs", "verbose")
+
+
+def _is_run_key(key: str) -> bool:
+    key = key.lower()
+    return key in ("out", "cached", "n_jobs", "verbose") or "seconds" in key or key.startswith("timings")
+
+
+def split_run_facts(value: Any) -> tuple[Any, Any]:
+    """``(results, run)``: ``value`` without, and with only, the keys of :data:`RUN_KEYS`.
+
+    Nested dicts and lists are split alike (a list's run facts are keyed by position).
+    """
+    if isinstance(value, dict):
+        results: dict[str, Any] = {}
+        run: dict[str, Any] = {}
+        for key, item in value.items():
+            if _is_run_key(str(key)):
+                run[key] = item
+                continue
+            results[key], facts = split_run_facts(item)
+            if facts:
+                run[key] = facts
+        return results, run
+    if isinstance(value, list):
+        pairs = [split_run_facts(item) for item in value]
+        return [p[0] for p in pairs], {str(i): p[1] for i, p in enumerate(pairs) if p[1]}
+    return value, None
+
+
+def write_summary(directory: Path, summary: dict[str, Any]) -> Path:
+    """Write a study's ``summary.json`` (its results) and ``run.json`` (times, paths), atomically.
+
+    ``summary.json`` holds only what the configuration and the seeds determine, so a resumed run
+    writes the same file as an uninterrupted one; the run's times and its output directory go to
+    ``run.json`` beside it. Returns the path of ``summary.json``.
+    """
+    directory = Path(directory)
+    results, run = split_run_facts(json_ready(summary))
+    write_json_atomically(directory / "summary.json", results, indent=2)
+    write_json_atomically(directory / "run.json", run or {}, indent=2)
+    return directory / "summary.json"
 
 
 def markdown_table(frame: pd.DataFrame, index: bool = False, empty: str = "(not run)") -> str:

@@ -35,7 +35,6 @@ Files in ``--out`` (default ``results/ablation``): ``harem_ablation.csv``,
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -49,7 +48,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from forcefit.selection import METRICS, ablation, bootstrap_coefficients
-from studies._common import Cache, Progress, fmt, json_ready, records
+from studies._common import Cache, Progress, fmt, json_ready, records, write_summary
 from studies.model_selection import (
     harem_model,
     harem_setup,
@@ -381,7 +380,7 @@ def run(config: Config | None = None) -> Result:
     summary["seconds"] = round(result.seconds, 2)
     summary["files"] = sorted([f"{n}.csv" for n in result.tables] + [p.name for p in result.figures.values()])
     summary["files"].append("report.md")
-    (out / "summary.json").write_text(json.dumps(json_ready(summary), indent=2, ensure_ascii=False))
+    write_summary(out, summary)
     (out / "report.md").write_text(report(json_ready(summary)))
     result.summary = summary
     progress.say(f"done in {result.seconds:.1f} s; wrote {out}")
@@ -449,9 +448,9 @@ def report(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def reproduce(out: Path, quick: bool = False) -> Result:
+def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> Result:
     """The study as ``python -m studies reproduce`` runs it, into ``out / "ablation"``."""
-    return run(Config(out=Path(out) / NAME, quick=quick))
+    return run(Config(out=Path(out) / NAME, quick=quick, n_jobs=n_jobs, verbose=verbose))
 
 
 def build_parser() -> argparse.ArgumentParser:

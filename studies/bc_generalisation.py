@@ -58,7 +58,14 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from dogsim.evaluate import wilson_interval
-from studies._common import digest, log, markdown_table, run_cells, write_json_atomically
+from studies._common import (
+    digest,
+    log,
+    markdown_table,
+    run_cells,
+    write_json_atomically,
+    write_summary,
+)
 
 #: the thesis's statements (sections 3.4.1-3.4.2) beside which the numbers are reported
 THESIS = {
@@ -507,7 +514,7 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
         "seconds": seconds,
         "cell_cpu_seconds": float(sum(r["cpu_seconds"] for r in records) + sum(r["cpu_seconds"] for r in evaluated)),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_summary(out, summary)
     lines = [
         "# Generalisation of the cloned dog to other flock sizes (thesis 3.4.1-3.4.2)",
         "",
@@ -557,9 +564,9 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
     return GeneralisationResult(config, out, {"evaluations": table, "comparison": comparison}, figures, summary, seconds)
 
 
-def reproduce(out: Path, quick: bool = False) -> GeneralisationResult:
+def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> GeneralisationResult:
     """The study as ``python -m studies reproduce`` runs it, into ``out / "bc_generalisation"``."""
-    return run(GeneralisationConfig(out=Path(out) / "bc_generalisation", quick=quick))
+    return run(GeneralisationConfig(out=Path(out) / "bc_generalisation", quick=quick, n_jobs=n_jobs, verbose=verbose))
 
 
 def build_parser() -> argparse.ArgumentParser:

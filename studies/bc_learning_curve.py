@@ -63,7 +63,14 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from dogsim.evaluate import wilson_interval
-from studies._common import digest, log, markdown_table, run_cells, write_json_atomically
+from studies._common import (
+    digest,
+    log,
+    markdown_table,
+    run_cells,
+    write_json_atomically,
+    write_summary,
+)
 
 #: the thesis's claims (section 3.4) that this study measures
 THESIS = {
@@ -643,17 +650,18 @@ def run(config: LearningCurveConfig | None = None) -> LearningCurveResult:
         "seconds": seconds,
         "cell_cpu_seconds": float(sum(c["cpu_seconds"] for c in plain + daggers)),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_summary(out, summary)
     (out / "report.md").write_text(_markdown(summary, curve, stopped))
-    print(curve.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+    if config.verbose:
+        print(curve.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     slopes = {f"{e} {k}": f["slope"] for e, by in fits.items() for k, f in by.items()}
     log("bc_learning_curve", config.verbose, f"log-log slopes of plain BC: {slopes}; done in {seconds:.1f} s; files in {out}")
     return LearningCurveResult(config, out, {"cells": cells, "curve": curve, "stopped": stopped}, figures, summary, seconds)
 
 
-def reproduce(out: Path, quick: bool = False) -> LearningCurveResult:
+def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> LearningCurveResult:
     """The study as ``python -m studies reproduce`` runs it, into ``out / "bc_learning_curve"``."""
-    return run(LearningCurveConfig(out=Path(out) / "bc_learning_curve", quick=quick))
+    return run(LearningCurveConfig(out=Path(out) / "bc_learning_curve", quick=quick, n_jobs=n_jobs, verbose=verbose))
 
 
 def build_parser() -> argparse.ArgumentParser:

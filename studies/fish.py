@@ -85,7 +85,6 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import itertools
-import json
 import math
 import sys
 import time
@@ -118,7 +117,7 @@ from forcefit.terms import (
     unit_vectors,
     zone_gate,
 )
-from studies._common import Progress, json_ready
+from studies._common import Progress, json_ready, write_summary
 
 #: the zebrafish recording inside trajectorytools
 ZEBRAFISH_FILE = "test_trajectories_idtrackerai.npy"
@@ -1633,7 +1632,7 @@ def run(config: FishConfig | None = None) -> FishResult:
     summary["seconds"] = round(result.seconds, 2)
     summary["timings_s"] = progress.timings
     result.summary = json_ready(summary)
-    (out / "summary.json").write_text(json.dumps(result.summary, indent=2))
+    write_summary(out, result.summary)
     (out / "report.md").write_text(report(result.summary, figures))
     if config.verbose:
         print(
@@ -1703,12 +1702,13 @@ def report(summary: dict[str, Any], figures: dict[str, Path]) -> str:
     return "\n".join(lines)
 
 
-def reproduce(out: Path, quick: bool = False) -> FishResult:
+def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> FishResult:
     """The study as ``python -m studies reproduce`` runs it, into ``out / "fish"``.
 
-    ``quick`` skips the comparison variants (``compare=False``).
+    ``quick`` skips the comparison variants (``compare=False``). The folds are a few fits each,
+    cheaper than a worker process, so ``n_jobs`` is not used.
     """
-    return run(FishConfig(out=Path(out) / "fish", compare=not quick))
+    return run(FishConfig(out=Path(out) / "fish", compare=not quick, verbose=verbose))
 
 
 # -- command line ---------------------------------------------------------------------------------

@@ -71,7 +71,6 @@ rollouts (about 5 s) and the figures (about 5 s).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -99,7 +98,7 @@ from forcefit.preprocess import lowpass as butterworth
 from forcefit.synthetic import HaremTruth
 from forcefit.synthetic import harem as synthetic_harem
 from forcefit.synthetic import summary as data_summary
-from studies._common import Progress, json_ready
+from studies._common import Progress, json_ready, write_summary
 
 #: the thesis's numbers (sections 4.4 and 4.5); Tables 4.1 and 4.2 are images in the thesis,
 #: so their values are not reproduced here
@@ -1133,19 +1132,20 @@ def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None)
                              for k, v in asdict(config).items()}
         summary["thesis"] = THESIS
         summary = json_ready(summary)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        write_summary(out, summary)
         (out / "report.md").write_text(report(summary, tables, figures))
     result.summary = summary
     result.seconds = time.perf_counter() - start
-    if config.verbose:
-        print(f"[harem] done in {result.seconds:.1f} s; results in {out}", file=sys.stderr,
-              flush=True)
+    progress.say(f"done in {result.seconds:.1f} s; results in {out}")
     return result
 
 
-def reproduce(out: Path, quick: bool = False) -> HaremResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "harem"``."""
-    return run(HaremConfig(out=Path(out) / "harem", quick=quick))
+def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> HaremResult:
+    """The study as ``python -m studies reproduce`` runs it, into ``out / "harem"``.
+
+    The study has no sweep (one fit of each grouping), so ``n_jobs`` is not used.
+    """
+    return run(HaremConfig(out=Path(out) / "harem", quick=quick, verbose=verbose))
 
 
 def _fmt(value: Any, digits: int = 2) -> str:

@@ -50,6 +50,7 @@ from dogsim.env import HerdingConfig
 from dogsim.evaluate import wilson_interval
 from dogsim.runner import run as run_episodes
 from dogsim.shepherd import HeuristicDog
+from studies._common import log, run_cells, write_json_atomically, write_summary
 
 #: the flock sizes of the thesis's generalisation experiments (section 3.4.1)
 THESIS_SIZES = (5, 25, 50, 100, 150)
@@ -70,6 +71,8 @@ class HeuristicConfig:
         Success is counted within each; the episodes run to the longest.
     quick : bool, default False
         At most 25 episodes per flock size, for tests and demonstrations.
+    n_jobs : int, default 1
+        joblib workers over the flock sizes (the results do not depend on it).
     verbose : bool, default True
         Print progress.
     """
@@ -80,6 +83,7 @@ class HeuristicConfig:
     seed: int = 0
     time_limits: tuple[int, ...] = (500, 1500)
     quick: bool = False
+    n_jobs: int = 1
     verbose: bool = True
 
     def effective(self) -> HeuristicConfig:
@@ -98,6 +102,8 @@ class HeuristicConfig:
             raise ValueError(f"n_episodes must be a positive integer, got {self.n_episodes!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, int) or self.n_jobs == 0:
+            raise ValueError(f"n_jobs must be a non-zero integer, got {self.n_jobs!r}")
 
 
 @dataclass
@@ -126,8 +132,7 @@ class HeuristicResult:
 
 
 def _log(config: HeuristicConfig, message: str) -> None:
-    if config.verbose:
-        print(f"[heuristic] {message}", file=sys.stderr, flush=True)
+    log("heuristic", config.verbose, message)
 
 
 def _cell(config: HeuristicConfig, n_sheep: int, cells: Path) -> dict[str, Any]:
@@ -146,8 +151,7 @@ def _cell(config: HeuristicConfig, n_sheep: int, cells: Path) -> dict[str, Any]:
     if path.is_file():
         stored = json.loads(path.read_text())
         if stored.get("key") == key:
-            _log(config, f"N={n_sheep}: reusing {path}")
-            return stored
+            return {**stored, "cached": True}
     started = time.perf_counter()
     last = [started]
 
@@ -164,14 +168,8 @@ def _cell(config: HeuristicConfig, n_sheep: int, cells: Path) -> dict[str, Any]:
         "steps": [int(s) for s in result.steps],
         "seconds": time.perf_counter() - started,
     }
-    cells.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(cell))
-    _log(
-        config,
-        f"N={n_sheep}: {int(result.success.sum())}/{config.n_episodes} succeeded within {horizon} steps "
-        f"({cell['seconds']:.1f} s)",
-    )
-    return cell
+    write_json_atomically(path, cell)
+    return {**cell, "cached": False}
 
 
 def success_table(cells: dict[int, dict[str, Any]], time_limits: Sequence[int]) -> pd.DataFrame:
@@ -283,7 +281,13 @@ def run(config: HeuristicConfig | None = None) -> HeuristicResult:
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     _log(config, f"flock sizes {list(config.flock_sizes)}, {config.n_episodes} episodes, seed {config.seed}")
-    cells = {n: _cell(config, int(n), out / "cells") for n in config.flock_sizes}
+    records = run_cells(
+        "heuristic", _cell, [(config, int(n), out / "cells") for n in config.flock_sizes], config.n_jobs,
+        config.verbose, "episodes per flock size",
+        lambda cell: f"N={cell['key']['n_sheep']}: {sum(cell['success'])}/{len(cell['success'])} succeeded "
+        f"within {cell['key']['max_steps']} steps",
+    )
+    cells = {int(n): cell for n, cell in zip(config.flock_sizes, records, strict=True)}
     table = success_table(cells, config.time_limits)
     table.to_csv(out / "success.csv", index=False)
     figure = success_figure(table)
@@ -299,16 +303,17 @@ def run(config: HeuristicConfig | None = None) -> HeuristicResult:
         "seconds": seconds,
         "episode_seconds": {str(n): cells[n]["seconds"] for n in cells},
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_summary(out, summary)
     (out / "report.md").write_text(_markdown(table, figure_path.name, config))
-    print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    if config.verbose:
+        print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     _log(config, f"done in {seconds:.1f} s; files in {out}")
     return HeuristicResult(config, out, {"success": table}, {"success": figure_path}, summary, seconds)
 
 
-def reproduce(out: Path, quick: bool = False) -> HeuristicResult:
+def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> HeuristicResult:
     """The study as ``python -m studies reproduce`` runs it, into ``out / "heuristic"``."""
-    return run(HeuristicConfig(out=Path(out) / "heuristic", quick=quick))
+    return run(HeuristicConfig(out=Path(out) / "heuristic", quick=quick, n_jobs=n_jobs, verbose=verbose))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -322,6 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--episodes", type=int, default=125)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--limits", type=int, nargs="+", default=[500, 1500], metavar="STEPS")
+    parser.add_argument("--n-jobs", type=int, default=1, help="joblib workers over the flock sizes (1)")
     parser.add_argument("--quiet", action="store_true", help="do not print progress")
     return parser
 
@@ -336,6 +342,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         seed=args.seed,
         time_limits=tuple(args.limits),
         quick=args.quick,
+        n_jobs=args.n_jobs,
         verbose=not args.quiet,
     )
     try:

@@ -73,6 +73,7 @@ from forcefit.nonlinear import (
 )
 from forcefit.synthetic import HaremTruth
 from forcefit.synthetic import harem as synthetic_harem
+from studies._common import log, run_cells, write_json_atomically, write_summary
 
 #: the radii in the order of the tables
 RADII = ("repulsion", "attraction", "herder", "synchronisation")
@@ -103,6 +104,8 @@ class NonlinearConfig:
         Also match with windows started from the data alone.
     quick : bool, default False
         A small harem (4 instances of 6 s), 2 starts, one strategy: for tests.
+    n_jobs : int, default 1
+        joblib workers over the start strategies (the results do not depend on it).
     verbose : bool, default True
     """
 
@@ -115,6 +118,7 @@ class NonlinearConfig:
     test: tuple[str, ...] = ("0", "3", "6", "9")
     literal: bool = False
     quick: bool = False
+    n_jobs: int = 1
     verbose: bool = True
 
     def effective(self) -> NonlinearConfig:
@@ -136,6 +140,8 @@ class NonlinearConfig:
             raise ValueError(f"scans must be a non-empty sequence of non-negative integers, got {self.scans!r}")
         if not self.test:
             raise ValueError("test must name at least one held-out instance")
+        if isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, int) or self.n_jobs == 0:
+            raise ValueError(f"n_jobs must be a non-zero integer, got {self.n_jobs!r}")
 
 
 @dataclass
@@ -151,8 +157,7 @@ class NonlinearResult:
 
 
 def _log(config: NonlinearConfig, message: str) -> None:
-    if config.verbose:
-        print(f"[nonlinear] {message}", file=sys.stderr, flush=True)
+    log("nonlinear", config.verbose, message)
 
 
 def _description(config: NonlinearConfig) -> str:
@@ -176,8 +181,7 @@ def _cached(path: Path, key: dict[str, Any]) -> dict[str, Any] | None:
 
 
 def _store(path: Path, key: dict[str, Any], content: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"key": key, **content}))
+    write_json_atomically(path, {"key": key, **content})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -191,9 +195,8 @@ def radii_cell(config: NonlinearConfig, data: TrajectorySet, scan: int, cells: P
     path = cells / f"radii_scan{scan}_s{config.starts}_seed{config.seed}.json"
     stored = _cached(path, key)
     if stored is not None:
-        _log(config, f"radii, {scan} scan sweep(s): reusing {path}")
-        return stored
-    _log(config, f"radii, {scan} scan sweep(s): {config.starts} starts")
+        return {**stored, "scan": scan, "cached": True, "seconds": 0.0}
+    began = time.perf_counter()
     fit = fit_radii(
         data, harem_library(width=WIDTH), starts=config.starts, seed=config.seed, scan=scan,
         verbose=config.verbose,
@@ -207,7 +210,7 @@ def radii_cell(config: NonlinearConfig, data: TrajectorySet, scan: int, cells: P
         "coefficients": json.loads(fit.coefficients.to_json(orient="records")),
     }
     _store(path, key, content)
-    return {"key": key, **content}
+    return {"key": key, **content, "scan": scan, "cached": False, "seconds": time.perf_counter() - began}
 
 
 def starts_agreeing(starts: pd.DataFrame, tolerance: float = 0.05) -> int:
@@ -407,8 +410,12 @@ def run(config: NonlinearConfig | None = None) -> NonlinearResult:
     fits = {}
     solve_seconds: list[float] = []
     scan_seconds: list[float] = []
-    for scan in config.scans:
-        cell = radii_cell(config, data, scan, cells)
+    radii_cells = run_cells(
+        "nonlinear", radii_cell, [(config, data, scan, cells) for scan in config.scans], config.n_jobs,
+        config.verbose, f"radii from {config.starts} starts per strategy",
+        lambda cell: f"radii, {cell['scan']} scan sweep(s)",
+    )
+    for scan, cell in zip(config.scans, radii_cells, strict=True):
         starts = pd.DataFrame(cell["starts"])
         starts.insert(0, "scan", scan)
         start_tables.append(starts)
@@ -540,7 +547,7 @@ def run(config: NonlinearConfig | None = None) -> NonlinearResult:
         },
         "seconds": seconds,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_summary(out, summary)
     result = NonlinearResult(
         config,
         out,
@@ -586,9 +593,9 @@ def _profiles(config: NonlinearConfig, data: TrajectorySet, radii: dict[str, flo
     return out
 
 
-def reproduce(out: Path, quick: bool = False) -> NonlinearResult:
+def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> NonlinearResult:
     """The study as ``python -m studies reproduce`` runs it, into ``out / "nonlinear"``."""
-    return run(NonlinearConfig(out=Path(out) / "nonlinear", quick=quick))
+    return run(NonlinearConfig(out=Path(out) / "nonlinear", quick=quick, n_jobs=n_jobs, verbose=verbose))
 
 
 def build_parser() -> argparse.ArgumentParser:

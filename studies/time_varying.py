@@ -59,6 +59,7 @@ from matplotlib.figure import Figure
 from forcefit.library import harem as harem_library
 from forcefit.regressors import NonNegativeLeastSquares, TimeVaryingCoefficients
 from forcefit.synthetic import DEFAULT_COEFFICIENTS, CoefficientChange, harem
+from studies._common import log, run_cells, write_json_atomically, write_summary
 
 #: the harem's terms, in library order
 TERMS = (
@@ -294,6 +295,8 @@ class TimeVaryingConfig:
     fps : float, default 30.0
     quick : bool, default False
         Three seeds, for tests and demonstrations.
+    n_jobs : int, default 1
+        joblib workers over the seeds (the results do not depend on it).
     verbose : bool, default True
     """
 
@@ -305,6 +308,7 @@ class TimeVaryingConfig:
     factors: tuple[float, ...] = (0.5, 1.0, 1.0, 1.0, 1.0, 1.0)
     fps: float = 30.0
     quick: bool = False
+    n_jobs: int = 1
     verbose: bool = True
 
     def effective(self) -> TimeVaryingConfig:
@@ -334,6 +338,8 @@ class TimeVaryingConfig:
         ids = [f"mare{m + 1}" for m in range(len(DEFAULT_COEFFICIENTS))]
         if self.individual not in ids:
             raise ValueError(f"individual must be one of {ids}, got {self.individual!r}")
+        if isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, int) or self.n_jobs == 0:
+            raise ValueError(f"n_jobs must be a non-zero integer, got {self.n_jobs!r}")
 
 
 @dataclass
@@ -361,8 +367,7 @@ class TimeVaryingResult:
 
 
 def _log(config: TimeVaryingConfig, message: str) -> None:
-    if config.verbose:
-        print(f"[time_varying] {message}", file=sys.stderr, flush=True)
+    log("time_varying", config.verbose, message)
 
 
 def change_scenario(config: TimeVaryingConfig, seed: int) -> dict[str, Any]:
@@ -410,8 +415,7 @@ def _cell(config: TimeVaryingConfig, seed: int, cells: Path) -> dict[str, Any]:
     if path.is_file():
         stored = json.loads(path.read_text())
         if stored.get("key") == key:
-            _log(config, f"seed {seed}: reusing {path}")
-            return stored
+            return {**stored, "cached": True}
     started = time.perf_counter()
     scenario = change_scenario(config, seed)
     X, y, frame = scenario["X"], scenario["y"], scenario["frame"]
@@ -468,15 +472,8 @@ def _cell(config: TimeVaryingConfig, seed: int, cells: Path) -> dict[str, Any]:
         "fits": fits,
         "seconds": time.perf_counter() - started,
     }
-    cells.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(cell))
-    detected = fits["tv"]["detected_frame"]
-    _log(
-        config,
-        f"seed {seed}: true change at frame {cell['change_frame']}, detected at {detected} "
-        f"(TV alpha {fits['tv']['alpha']:.3g}; {cell['seconds']:.1f} s)",
-    )
-    return cell
+    write_json_atomically(path, cell)
+    return {**cell, "cached": False}
 
 
 def detection_row(seed: int, cell: dict[str, Any]) -> dict[str, Any]:
@@ -632,7 +629,13 @@ def run(config: TimeVaryingConfig | None = None) -> TimeVaryingResult:
         f"{len(config.seeds)} seeds; {config.individual} x {list(config.factors)} at "
         f"{config.change_at:g} s of {config.duration:g} s",
     )
-    cells = {int(seed): _cell(config, int(seed), out / "cells") for seed in config.seeds}
+    records = run_cells(
+        "time_varying", _cell, [(config, int(seed), out / "cells") for seed in config.seeds], config.n_jobs,
+        config.verbose, "TV and l2 fits per seed",
+        lambda cell: f"seed {cell['key']['seed']}: true change at frame {cell['change_frame']}, detected at "
+        f"{cell['fits']['tv']['detected_frame']} (TV alpha {cell['fits']['tv']['alpha']:.3g})",
+    )
+    cells = {int(seed): cell for seed, cell in zip(config.seeds, records, strict=True)}
     table = pd.DataFrame([detection_row(seed, cell) for seed, cell in cells.items()])
     table.to_csv(out / "detections.csv", index=False)
     first = cells[int(config.seeds[0])]
@@ -656,18 +659,19 @@ def run(config: TimeVaryingConfig | None = None) -> TimeVaryingResult:
         "seconds": seconds,
         "fit_seconds": {str(s): c["seconds"] for s, c in cells.items()},
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_summary(out, summary)
     (out / "report.md").write_text(_markdown(table, figure_path.name, config))
-    print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    if config.verbose:
+        print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     _log(config, f"done in {seconds:.1f} s; files in {out}")
     return TimeVaryingResult(
         config, out, {"detections": table, "paths": paths}, {"paths": figure_path}, summary, seconds
     )
 
 
-def reproduce(out: Path, quick: bool = False) -> TimeVaryingResult:
+def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> TimeVaryingResult:
     """The study as ``python -m studies reproduce`` runs it, into ``out / "time_varying"``."""
-    return run(TimeVaryingConfig(out=Path(out) / "time_varying", quick=quick))
+    return run(TimeVaryingConfig(out=Path(out) / "time_varying", quick=quick, n_jobs=n_jobs, verbose=verbose))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -678,6 +682,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default="results/time_varying", metavar="DIR")
     parser.add_argument("--quick", action="store_true", help="three seeds")
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(10)), metavar="SEED")
+    parser.add_argument("--n-jobs", type=int, default=1, help="joblib workers over the seeds (1)")
     parser.add_argument("--quiet", action="store_true", help="do not print progress")
     bench = parser.add_argument_group("benchmark")
     bench.add_argument("--benchmark", action="store_true", help="time the fit instead")
@@ -711,7 +716,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         run(
             TimeVaryingConfig(
-                out=args.out, seeds=tuple(args.seeds), quick=args.quick, verbose=not args.quiet
+                out=args.out, seeds=tuple(args.seeds), quick=args.quick, n_jobs=args.n_jobs,
+                verbose=not args.quiet,
             )
         )
     except ValueError as error:

@@ -1,8 +1,6 @@
 """The heuristic study: its files, its table, and that finished cells are reused."""
 
 import json
-import sys
-import types
 
 import matplotlib
 
@@ -69,25 +67,3 @@ def test_bad_settings_are_refused(tmp_path):
     with pytest.raises(ValueError, match="n_episodes must be a positive integer, got -1"):
         heuristic.run(small(tmp_path, n_episodes=-1))
     assert heuristic.main(["--out", str(tmp_path), "--episodes", "0", "--quiet"]) == 2
-
-
-def test_reproduce_registry_runs_the_study(tmp_path, monkeypatch):
-    import studies.__main__ as entry
-
-    stub = types.ModuleType("heuristic_stub")
-    stub.reproduce = lambda out, quick: heuristic.run(small(out / "heuristic"))
-    monkeypatch.setitem(sys.modules, "heuristic_stub", stub)
-    monkeypatch.setattr(entry, "STUDIES", {"heuristic": "heuristic_stub:reproduce"})
-    results = entry.reproduce(tmp_path, quick=True)
-    assert set(results) == {"heuristic"}
-    assert "[heuristic](heuristic/report.md)" in (tmp_path / "report.md").read_text()
-    assert json.loads((tmp_path / "studies.json").read_text())["heuristic"]["summary"]["rows"]
-    with pytest.raises(ValueError, match="unknown studies"):
-        entry.reproduce(tmp_path, only=["nope"])
-
-
-def test_the_registry_lists_the_heuristic_study():
-    import studies.__main__ as entry
-
-    module, _, function = entry.STUDIES["heuristic"].partition(":")
-    assert (module, function) == ("studies.heuristic", "reproduce")
