@@ -15,8 +15,16 @@ behavioural cloning of the dog.
 =========================  ==============================================================
 
 >>> import dogsim
->>> result = dogsim.evaluate("heuristic", n_sheep=25, n_episodes=125, seed=0, max_steps=500)
->>> result.success_rate, result.ci95, result.median_steps  # doctest: +SKIP
+>>> result = dogsim.evaluate("heuristic", n_sheep=10, n_episodes=8, seed=0)
+>>> print(result.summary())
+policy heuristic: 10 sheep, 8 episodes, seed 0, at most 500 steps
+success rate  1.000  (95% Wilson interval 0.676-1.000; 8/8)
+median steps to goal  397  (successful episodes)
+time  ... s
+
+The thesis's evaluation, ``dogsim.evaluate("heuristic", n_sheep=25)`` (125 episodes of at most
+500 steps), gives a success rate of 0.848 (95 % interval 0.775-0.900) and a median of 353 steps
+(``docs/tutorials/shepherding.md``).
 
 :mod:`dogsim.bc`, :mod:`dogsim.demos` and :mod:`dogsim.encodings` are imported on their own
 (``from dogsim.bc import BCPolicy``), so that ``import dogsim`` does not load scikit-learn.

@@ -416,6 +416,25 @@ class HerdingSimulation:
         The current state (replaced, not modified, by :meth:`step`).
     rngs : list of numpy.random.Generator
         Each episode's stream.
+
+    Examples
+    --------
+    Three episodes of 25 sheep, one step with the dogs standing still:
+
+    >>> import numpy as np
+    >>> from dogsim.env import HerdingSimulation
+    >>> sim = HerdingSimulation(n_sheep=25, episodes=3, seed=0)
+    >>> sim.state.sheep.shape, sim.state.dog.shape
+    ((3, 25, 2), (3, 2))
+    >>> state = sim.step(np.zeros((3, 2)))
+    >>> state.steps, state.done
+    (array([1, 1, 1]), array([False, False, False]))
+
+    Episode 1 of the batch, run on its own, is the same episode:
+
+    >>> alone = HerdingSimulation(n_sheep=25, episodes=[1], seed=0)
+    >>> bool(np.array_equal(alone.step(np.zeros((1, 2))).sheep[0], state.sheep[1]))
+    True
     """
 
     def __init__(
@@ -569,6 +588,20 @@ class HerdingEnv(gymnasium.Env):
     it so that any episode can be replayed.
 
     The env is registered as :data:`ENV_ID`: ``gymnasium.make("dogsim/Herding-v0", n_sheep=25)``.
+
+    Examples
+    --------
+    >>> import gymnasium
+    >>> import dogsim
+    >>> env = gymnasium.make(dogsim.ENV_ID, n_sheep=25)
+    >>> env.action_space, env.observation_space.shape
+    (Discrete(8), (10,))
+    >>> observation, info = env.reset(seed=0)
+    >>> info
+    {'seed': 0, 'episode': 0, 'steps': 0, 'success': False, 'collecting': True}
+    >>> observation, reward, terminated, truncated, info = env.step(4)  # the dog steps west
+    >>> info["steps"], terminated, truncated
+    (1, False, False)
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}

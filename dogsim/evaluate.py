@@ -43,6 +43,14 @@ def wilson_interval(successes: int, trials: int, z: float = _Z95) -> tuple[float
     Returns
     -------
     (low, high) : tuple of float
+
+    Examples
+    --------
+    >>> low, high = wilson_interval(106, 125)
+    >>> round(low, 3), round(high, 3)
+    (0.775, 0.9)
+    >>> wilson_interval(8, 8)[1], round(wilson_interval(0, 10)[1], 3)  # ends stay in [0, 1]
+    (1.0, 0.278)
     """
     trials = check_count(trials, "trials")
     if isinstance(successes, bool) or not isinstance(successes, int | np.integer) or not 0 <= successes <= trials:

@@ -93,6 +93,17 @@ class FlockParams:
     n_neighbours : int or None, default None
         None: attraction to the global centre of mass (the thesis). An integer n: attraction to
         the local centre of mass of the n nearest neighbours (Strömbom et al. 2014's option).
+
+    Examples
+    --------
+    >>> from dogsim.flock import FlockParams
+    >>> params = FlockParams(r_s=50.0, n_neighbours=10)
+    >>> params.r_a, params.r_s, params.n_neighbours
+    (2.0, 50.0, 10)
+    >>> FlockParams(p=1.5)
+    Traceback (most recent call last):
+        ...
+    ValueError: p must be a probability in [0, 1], got 1.5
     """
 
     field_size: float = 300.0
@@ -166,6 +177,33 @@ class StrombomFlock:
     ----------
     params : FlockParams, optional
         The thesis's defaults when not given.
+
+    Examples
+    --------
+    One episode, two sheep a metre apart heading east, the dog 10 m to their west; without
+    noise both flee east by one step ``delta``:
+
+    >>> import numpy as np
+    >>> from dogsim.flock import StrombomFlock
+    >>> flock = StrombomFlock()
+    >>> positions = np.array([[[100.0, 100.0], [101.0, 100.0]]])
+    >>> headings = np.array([[[1.0, 0.0], [1.0, 0.0]]])
+    >>> dog = np.array([[90.0, 100.0]])
+    >>> flock.disturbed(positions, dog)
+    array([[ True,  True]])
+    >>> new_positions, new_headings = flock.step(
+    ...     positions, headings, dog, noise=np.zeros_like(positions), graze=np.zeros((1, 2), bool)
+    ... )
+    >>> new_positions[0]
+    array([[101., 100.],
+           [102., 100.]])
+
+    With the dog out of sight (beyond ``r_s``) and no grazing draw the sheep stand:
+
+    >>> far_dog = np.array([[0.0, 0.0]])
+    >>> flock.step(positions, headings, far_dog, np.zeros_like(positions), np.zeros((1, 2), bool))[0][0]
+    array([[100., 100.],
+           [101., 100.]])
     """
 
     def __init__(self, params: FlockParams | None = None) -> None:

@@ -139,10 +139,24 @@ class HeuristicDog:
 
     Examples
     --------
+    At the start of three episodes the flocks are spread out, so the dog collects: it heads
+    for the point behind the furthest sheep at its full speed.
+
+    >>> import numpy as np
+    >>> from dogsim.env import HerdingSimulation
+    >>> dog = HeuristicDog()
+    >>> command = dog.command(HerdingSimulation(n_sheep=25, episodes=3, seed=0).state)
+    >>> command.collecting
+    array([ True,  True,  True])
+    >>> np.linalg.norm(command.displacement, axis=1).round(2)
+    array([1.5, 1.5, 1.5])
+
+    Four episodes of ten sheep to the end (at most 500 steps): all reach the goal.
+
     >>> from dogsim.runner import run
-    >>> result = run(HeuristicDog(), n_sheep=10, n_episodes=4, seed=0)
-    >>> result.success.shape
-    (4,)
+    >>> result = run(dog, n_sheep=10, n_episodes=4, seed=0)
+    >>> result.success, result.steps
+    (array([ True,  True,  True,  True]), array([258, 480, 440, 386]))
     """
 
     def __init__(

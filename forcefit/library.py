@@ -549,6 +549,17 @@ def harem(
     the mares' centre of mass (eq. 4.4). The thesis identified 4, 7, 9 and 10 BL by hand.
     ``width`` > 0 gives every zone a smooth edge of that width (:func:`forcefit.terms.zone_gate`);
     0 is the thesis's hard edges.
+
+    Examples
+    --------
+    >>> from forcefit.library import harem
+    >>> lib = harem(repulsion=3.5, width=1.0)
+    >>> lib.names
+    ('inertia', 'herder_repulsion', 'repulsion', 'attraction', 'synchronisation', 'centre_attraction')
+    >>> lib["attraction"]
+    NeighbourAttraction(inner=3.5, outer=7.0, width=1.0)
+    >>> lib.get_params()["herder_repulsion__radius"]
+    9.0
     """
     return ForceLibrary(
         [
@@ -568,6 +579,29 @@ def sheep(r_a: float = 2.0, r_s: float = 65.0, n_neighbours: int | None = None) 
     Fitted with ``target="heading"`` and ``reference="inertia"`` the coefficients are Strömbom's
     ratios c/h, rho_a/h and rho_s/h (1.05/0.5, 2/0.5, 1/0.5 for the defaults of
     :class:`dogsim.flock.FlockParams`).
+
+    Examples
+    --------
+    Two sheep side by side, moving east and north, with the dog 10 m to their west; one row of
+    features per sheep, one column per term:
+
+    >>> import numpy as np
+    >>> from forcefit.library import sheep
+    >>> from forcefit.terms import Scene
+    >>> lib = sheep()
+    >>> lib.names
+    ('inertia', 'centre_attraction', 'repulsion', 'dog_repulsion')
+    >>> scene = Scene(
+    ...     np.array([[[0.0, 0.0], [1.0, 0.0]]]),
+    ...     previous_velocity=np.array([[[1.0, 0.0], [0.0, 1.0]]]),
+    ...     herder=np.array([[-10.0, 0.0]]),
+    ... )
+    >>> features = lib.compute(scene)  # (batch, sheep, x/y, term)
+    >>> features[0, 0].T
+    array([[ 1.,  0.],
+           [ 1.,  0.],
+           [-1.,  0.],
+           [ 1.,  0.]])
     """
     return ForceLibrary(
         [

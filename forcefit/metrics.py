@@ -37,6 +37,17 @@ def rollout_rmse(predicted: FloatArray, observed: FloatArray) -> FloatArray:
     -------
     ndarray of shape (n_agents,)
         NaN for an agent with no frame where both are finite.
+
+    Examples
+    --------
+    Two agents over three frames; the second drifts 0, 3 and 4 units off along x:
+
+    >>> import numpy as np
+    >>> observed = np.zeros((3, 2, 2))
+    >>> predicted = observed.copy()
+    >>> predicted[:, 1, 0] = [0.0, 3.0, 4.0]
+    >>> rollout_rmse(predicted, observed).round(3)  # sqrt((0 + 9 + 16) / 3)
+    array([0.   , 2.887])
     """
     predicted, observed = _check_pair(predicted, observed, ("predicted", "observed"))
     if predicted.ndim != 3:
@@ -65,6 +76,16 @@ def directional_error(
     -------
     ndarray of shape (...)
         In [0, 2]; NaN where either velocity is zero or missing, or the mask is false.
+
+    Examples
+    --------
+    The same direction, a right angle, the opposite direction, and a zero velocity:
+
+    >>> import numpy as np
+    >>> model = np.array([[2.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, 0.0]])
+    >>> data = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
+    >>> directional_error(model, data)
+    array([ 0.,  1.,  2., nan])
     """
     m, d = _check_pair(model_velocity, data_velocity, ("model_velocity", "data_velocity"))
     nm = np.linalg.norm(m, axis=-1)

@@ -195,6 +195,31 @@ class ForceModel(BaseEstimator):
     activity_ : DataFrame
         For each fit and term: the fraction of rows in which the term is non-zero
         (``active_fraction``) and the root-mean-square of its column (``rms``).
+
+    Examples
+    --------
+    Noise-free synthetic mares (:func:`forcefit.synthetic.harem`, no smoothing): the shared fit
+    recovers each mare's coefficients exactly.
+
+    >>> from forcefit.model import ForceModel
+    >>> from forcefit.synthetic import harem
+    >>> data, truth = harem(
+    ...     n_instances=2, n_mares=3, durations=[5.0, 5.0], seed=0, resting_probability=0.0,
+    ...     process_noise=0.0, measurement_noise=0.0, smoothing_cutoff=0,
+    ... )
+    >>> model = ForceModel(library=truth.library, grouping="shared").fit(data)
+    >>> model.groups_
+    [('*', 'mare1'), ('*', 'mare2'), ('*', 'mare3')]
+    >>> model.coef_.round(2)
+    array([[1.  , 0.8 , 0.4 , 0.  , 0.3 , 0.15],
+           [0.8 , 1.2 , 0.3 , 0.  , 0.5 , 0.1 ],
+           [1.2 , 0.6 , 0.5 , 0.15, 0.2 , 0.25]])
+    >>> truth.coefficients("mare3")
+    array([1.2 , 0.6 , 0.5 , 0.15, 0.2 , 0.25])
+    >>> print(model.equations(precision=2)[0])
+    mare1: v = 1.00 inertia + 0.80 herder_repulsion + 0.40 repulsion + 0.00 attraction + 0.30 synchronisation + 0.15 centre_attraction
+    >>> round(model.score(data), 3)  # R^2 of the velocities
+    1.0
     """
 
     def __init__(

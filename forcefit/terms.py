@@ -84,6 +84,23 @@ class Scene:
         ``previous_velocity``.
     neighbour_method : {"auto", "dense", "tree"}
         Strategy of the neighbour search (:func:`forcefit.neighbours.find_pairs`).
+
+    Examples
+    --------
+    One moment, three followers on the x axis (the third far from the others): a term maps the
+    scene to one vector per follower.
+
+    >>> import numpy as np
+    >>> from forcefit.terms import CentreAttraction, NeighbourRepulsion, Scene
+    >>> scene = Scene(np.array([[[0.0, 0.0], [1.0, 0.0], [10.0, 0.0]]]))
+    >>> NeighbourRepulsion(radius=4.0)(scene)[0]
+    array([[-1.,  0.],
+           [ 1.,  0.],
+           [ 0.,  0.]])
+    >>> CentreAttraction()(scene)[0]
+    array([[ 1.,  0.],
+           [ 1.,  0.],
+           [-1.,  0.]])
     """
 
     __slots__ = ("positions", "previous_velocity", "herder", "_moving", "neighbour_method", "_cache")
