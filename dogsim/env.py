@@ -141,7 +141,7 @@ class HerdingConfig:
     Parameters
     ----------
     flock : FlockParams, optional
-        The sheep and the field (the thesis's defaults).
+        The sheep and the field (Strömbom et al.'s defaults; the thesis's field and start square).
     goal : tuple of float, default (0.0, 0.0)
         Where the flock must be brought; must lie in the field [0, field_size]^2.
     goal_radius : float, default 10.0

@@ -68,7 +68,10 @@ def _check_number(value: object, name: str, *, positive: bool = False, unit: boo
 
 @dataclass(frozen=True)
 class FlockParams:
-    """Parameters of the Strömbom sheep; the defaults are the thesis's (section 2.1).
+    """Parameters of the Strömbom sheep (thesis section 2.1, eqs. 2.1-2.6).
+
+    The thesis states no values for the weights, the radii or the step ("heuristically chosen");
+    the defaults are those of Strömbom et al. (2014), the model the thesis builds on.
 
     Lengths are in metres (the sheep's step ``delta`` is 1), times in steps.
 
@@ -176,7 +179,7 @@ class StrombomFlock:
     Parameters
     ----------
     params : FlockParams, optional
-        The thesis's defaults when not given.
+        Strömbom et al.'s defaults (:class:`FlockParams`) when not given.
 
     Examples
     --------

@@ -564,9 +564,23 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
     return GeneralisationResult(config, out, {"evaluations": table, "comparison": comparison}, figures, summary, seconds)
 
 
+#: the reduced sizes of ``python -m studies reproduce --quick`` (``make run``): dogs trained on 25
+#: sheep with 30 demonstrations, tested on 5-100 sheep with 40 evaluation episodes, one DAgger
+#: round, one limiting condition (trained on 3 sheep) (the thesis's sizes are the defaults;
+#: ``quick=True`` is a tiny version for tests)
+REDUCED = {
+    "train_sizes": (25,), "test_sizes": (5, 25, 50, 100), "n_demos": 30, "eval_episodes": 40,
+    "dagger_rounds": 1, "dagger_episodes": 20, "limit_sizes": (3,), "limit_test_sizes": (3, 5, 10),
+}
+
+
 def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> GeneralisationResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "bc_generalisation"``."""
-    return run(GeneralisationConfig(out=Path(out) / "bc_generalisation", quick=quick, n_jobs=n_jobs, verbose=verbose))
+    """The study as ``python -m studies reproduce`` runs it, into ``out / "bc_generalisation"``.
+
+    ``quick`` runs the sizes of :data:`REDUCED`, else the thesis's.
+    """
+    sizes = REDUCED if quick else {}
+    return run(GeneralisationConfig(out=Path(out) / "bc_generalisation", n_jobs=n_jobs, verbose=verbose, **sizes))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -659,9 +659,24 @@ def run(config: LearningCurveConfig | None = None) -> LearningCurveResult:
     return LearningCurveResult(config, out, {"cells": cells, "curve": curve, "stopped": stopped}, figures, summary, seconds)
 
 
+#: the reduced sizes of ``python -m studies reproduce --quick`` (``make run``): both encodings at
+#: three demonstration counts, one seed, one epoch schedule (every t trained with the default
+#: epochs), 50 evaluation episodes, one DAgger round, no stop-rule comparison (the thesis's sizes
+#: are the defaults; ``quick=True`` is a tiny version for tests)
+REDUCED = {
+    "demos": (5, 20, 40), "seeds": (0,), "eval_episodes": 50, "reference_demos": 5,
+    "dagger_demos": 40, "dagger_rounds": 1, "dagger_episodes": 20, "phase_demos": (20, 40),
+    "stopped_seeds": (),
+}
+
+
 def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> LearningCurveResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "bc_learning_curve"``."""
-    return run(LearningCurveConfig(out=Path(out) / "bc_learning_curve", quick=quick, n_jobs=n_jobs, verbose=verbose))
+    """The study as ``python -m studies reproduce`` runs it, into ``out / "bc_learning_curve"``.
+
+    ``quick`` runs the sizes of :data:`REDUCED`, else the thesis's.
+    """
+    sizes = REDUCED if quick else {}
+    return run(LearningCurveConfig(out=Path(out) / "bc_learning_curve", n_jobs=n_jobs, verbose=verbose, **sizes))
 
 
 def build_parser() -> argparse.ArgumentParser:

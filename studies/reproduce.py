@@ -408,6 +408,14 @@ def report_markdown(reproduction: Reproduction, run: dict[str, Any]) -> str:
             f"`python -m studies reproduce --only {name}{flag}` |"
         )
     lines.append("")
+    headlines = [
+        (name, row) for name, outcome in reproduction.outcomes.items() if outcome.ok
+        for row in headline_rows(name, outcome.result.summary)
+    ]
+    if headlines:
+        lines += ["## The thesis's numbers beside ours", "", "| study | quantity | thesis | ours |", "|---|---|---|---|"]
+        lines += [f"| [{name}](#{name}) | {q} | {t} | {o} |" for name, (q, t, o) in headlines]
+        lines += ["", "Each study's section has the figures, the tables and the definitions.", ""]
     for name, outcome in reproduction.outcomes.items():
         lines += ["", f'<a id="{name}"></a>', ""]
         if not outcome.ok:
@@ -427,6 +435,111 @@ def report_markdown(reproduction: Reproduction, run: dict[str, Any]) -> str:
             "",
         ]
     return "\n".join(lines) + "\n"
+
+
+# -- headline numbers: the thesis's beside ours, read from each study's summary ------------------
+def _num(value: Any, digits: int = 2) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int | float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def _heuristic(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    limits = {r["time_limit"] for r in s["rows"]}
+    limit = 500 if 500 in limits else min(limits)  # the thesis's time limit when it was run
+    rows = [r for r in s["rows"] if r["time_limit"] == limit]
+    ours = ", ".join(f"N={r['n_sheep']}: {r['success_rate']:.2f}" for r in rows)
+    return [(f"heuristic dog, success within {limit} steps", "succeeds (Strömbom et al. 2014)", ours)]
+
+
+def _harem(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    t = s["thesis"]
+
+    def pm(prefix: str, source: dict[str, Any]) -> str:
+        return f"{_num(source[prefix + '_mean'])} ± {_num(source[prefix + '_sd'])}"
+
+    return [
+        ("rollout RMSE, specific coefficients (BL)", pm("rmse_specific", t), pm("rmse_specific", s)),
+        ("rollout RMSE, shared coefficients (BL)", pm("rmse_shared", t), pm("rmse_shared", s)),
+        ("shared, without attraction (BL)", pm("rmse_without_attraction", t), pm("rmse_without_attraction", s)),
+        ("directional error, shared rollout", _num(t["directional_error_mean"], 3), _num(s["directional_error_mean"], 3)),
+    ]
+
+
+def _ablation(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    needed = s["harem"]["needed_terms"]["rmse"]
+    return [("harem terms needed (held-out RMSE)", "attraction removable (§4.5)", ", ".join(needed))]
+
+
+def _model_selection(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    h = s["harem"]
+    best = h["comparison"][0]
+    return [("best library on held-out rollouts", "six terms, attraction dropped by eye",
+             f"{h['ranking'][0]} (RMSE {best['rmse_mean']:.2f} BL; true library rank {h['true_library_rank']})")]
+
+
+def _time_varying(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    return [("change point recovered (max error over seeds, s)", "not in the thesis",
+             f"{s['max_abs_change_error_s']:.3f} ({s['seeds_within_0.5_s']} of {len(s['rows'])} seeds within 0.5 s)")]
+
+
+def _nonlinear(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    r = s["radii"]
+    fitted = r["fitted"][max(r["fitted"], key=int)]
+    ours = ", ".join(f"{k} {v:.2f}" for k, v in fitted.items())
+    rows = [("zone radii (BL)", "4, 7, 9, 10 by hand (§4.3.1)", ours)]
+    matching = {row["fit"]: row for row in s["matching"]["rows"]}
+    if "matched" in matching:
+        rows.append(("held-out rollout RMSE, velocity fit -> trajectory matching (BL)", "not in the thesis",
+                     f"{matching['velocity fit']['heldout_rollout_rmse']:.3f} -> {matching['matched']['heldout_rollout_rmse']:.3f}"))
+    return rows
+
+
+def _fish(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    return [("zebrafish held-out directional error, model vs inertia only", "not in the thesis",
+             f"{s['directional_error_model']:.4f} vs {s['directional_error_baseline']:.4f} "
+             f"(better in {s['blocks_model_better']} of {s['n_blocks']} blocks)")]
+
+
+def _bc_learning_curve(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    fits = s["measured"]["bc_fit"]
+    ours = "; ".join(f"{encoding} {by['fixed']['slope']:+.2f}" for encoding, by in fits.items())
+    return [("log-log slope of the error rate against demonstrations", _num(s["thesis"]["learning_curve_slope"], 1), ours)]
+
+
+def _bc_generalisation(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    t = s["thesis"]
+    targets = s["measured"]["targets_trained_on_reference"]
+    rows = []
+    for size, key in ((70, "success_at_70"), (100, "success_at_100")):
+        ours = "; ".join(f"{kind} {_num(v[key])}" for kind, v in targets.items() if v.get(key) is not None)
+        if ours:
+            rows.append((f"success at {size} sheep, trained on 25", _num(t[f"success_at_{size}_trained_on_25"]), ours))
+    return rows
+
+
+HEADLINES: dict[str, Any] = {
+    "heuristic": _heuristic, "harem": _harem, "ablation": _ablation, "model_selection": _model_selection,
+    "time_varying": _time_varying, "nonlinear": _nonlinear, "fish": _fish,
+    "bc_learning_curve": _bc_learning_curve, "bc_generalisation": _bc_generalisation,
+}
+
+
+def headline_rows(name: str, summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """``(quantity, thesis, ours)`` rows of a study: its module's ``headline_rows(summary)`` if it
+    has one, else the reader in :data:`HEADLINES`; none when the summary lacks the numbers."""
+    module = STUDIES[name].entry.partition(":")[0] if name in STUDIES else ""
+    reader = getattr(sys.modules.get(module), "headline_rows", None) or HEADLINES.get(name)
+    if reader is None:
+        return []
+    try:
+        return [tuple(str(v) for v in row) for row in reader(summary)]
+    except (KeyError, IndexError, TypeError, ValueError):
+        return []
 
 
 def missing_figures(markdown: str, out: Path) -> list[str]:

@@ -1172,6 +1172,25 @@ def run(config: SheepRecoveryConfig | None = None) -> SheepRecoveryResult:
     )
 
 
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """``(quantity, thesis, ours)`` rows for the combined report of ``python -m studies reproduce``.
+
+    The thesis states no value of the coefficients (eq. 2.5, "heuristically chosen"), so its
+    column gives the simulator's truth; ours are the recovered ratios at the reference point.
+    """
+    point = summary["reference_point"]
+    rows = []
+    for fit in ("heading", "perpendicular"):
+        at = summary["headline"][fit]["at_reference"]
+        ours = ", ".join(f"{symbol} {v['mean']:.2f} ({v['relative_error']:+.1%})" for symbol, v in at.items())
+        rows.append((
+            f"sheep ratios recovered, {fit} fit (N={point['n_sheep']}, e={point['e']})",
+            "none stated; truth " + ", ".join(f"{k} {v:g}" for k, v in summary["truth"].items()),
+            ours,
+        ))
+    return rows
+
+
 def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> SheepRecoveryResult:
     """The study as ``python -m studies reproduce`` runs it, into ``out / "sheep_recovery"``.
 

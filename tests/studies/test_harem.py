@@ -9,6 +9,7 @@ from forcefit.library import harem as harem_library
 from forcefit.model import ForceModel
 from forcefit.synthetic import harem as synthetic_harem
 from studies import harem as study
+from studies._common import split_run_facts
 from studies.harem import HaremConfig, evaluate, main, per_instance, recovery_table, run
 
 FIGURES = [
@@ -75,7 +76,9 @@ def test_every_figure_and_table_is_written(quick):
 
 def test_summary_has_our_numbers_beside_the_thesis(quick):
     summary = json.loads((quick.out / "summary.json").read_text())
-    assert summary == quick.summary
+    results, run = split_run_facts(quick.summary)
+    assert summary == results  # the run's times and paths are in run.json
+    assert json.loads((quick.out / "run.json").read_text()) == run and run["seconds"] > 0
     for key in REQUIRED:
         assert key in summary, key
     thesis = summary["thesis"]

@@ -33,7 +33,8 @@ def test_run_writes_the_table_figure_and_summary(tmp_path, capsys):
     assert summary["interval"] == "95% Wilson score" and len(summary["rows"]) == 4
     assert "| N | limit |" in (tmp_path / "report.md").read_text()
     assert result.tables["success"].equals(result.tables["success"])
-    assert "success_rate" in capsys.readouterr().out
+    assert "success_rate" not in capsys.readouterr().out  # quiet: nothing printed
+    assert json.loads((tmp_path / "run.json").read_text())["episode_seconds"].keys() == {"3", "6"}
 
 
 def test_the_cells_match_the_runner_and_are_reused(tmp_path):

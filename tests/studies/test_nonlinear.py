@@ -20,7 +20,8 @@ def test_files_and_summary(result):
     for path in result.figures.values():
         assert path.is_file()
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary) >= {"radii", "matching", "seconds"}
+    assert set(summary) >= {"radii", "matching"} and "seconds" not in summary
+    assert json.loads((out / "run.json").read_text())["seconds"] > 0
     assert summary["matching"]["heldout_rollout_rmse_velocity_fit"] > 0
 
 

@@ -72,6 +72,9 @@ def test_reproduce_writes_one_report_with_every_figure_embedded(tmp_path, tiny_r
     assert "| [heuristic](#heuristic) |" in report and "![" in report
     assert "(heuristic/success.png)" in report and "(time_varying/paths.png)" in report
     assert "python -m studies reproduce --only heuristic" in report
+    assert "## The thesis's numbers beside ours" in report
+    assert "| [heuristic](#heuristic) | heuristic dog, success within 60 steps |" in report
+    assert "| [time_varying](#time_varying) | change point recovered" in report
     page = (tmp_path / "report.html").read_text()
     assert page.count('src="data:image/png;base64,') == report.count("![") >= 2
     assert 'src="heuristic/' not in page
