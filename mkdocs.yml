@@ -37,14 +37,29 @@ theme:
 
 nav:
   - Home: index.md
+  - Getting started: getting_started.md
+  - Concepts: concepts.md
   - Tutorials:
       - Quickstart: tutorials/quickstart.md
-      - Your own tracks: tutorials/your_data.md
-      - A new species (zebrafish): tutorials/new_species.md
+      - Fit your own herd from a CSV: tutorials/your_data.md
+      - Add a species' term (zebrafish): tutorials/new_species.md
       - Shepherding with dogsim: tutorials/shepherding.md
-      - Behavioural cloning: tutorials/behavioural_cloning.md
+      - Train and evaluate a dog: tutorials/behavioural_cloning.md
       - Model selection: tutorials/model_selection.md
-  - Studies: studies.md
+      - Run a sweep on a dask cluster: tutorials/dask.md
+  - Studies:
+      - studies/index.md
+      - heuristic: studies/heuristic.md
+      - sheep_recovery: studies/sheep_recovery.md
+      - harem: studies/harem.md
+      - model_selection: studies/model_selection.md
+      - ablation: studies/ablation.md
+      - time_varying: studies/time_varying.md
+      - nonlinear: studies/nonlinear.md
+      - fish: studies/fish.md
+      - bc_learning_curve: studies/bc_learning_curve.md
+      - bc_generalisation: studies/bc_generalisation.md
+      - performance: studies/performance.md
   - API reference:
       - forcefit:
           - api/forcefit/index.md
