@@ -565,11 +565,11 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
 
 
 #: the reduced sizes of ``python -m studies reproduce --quick`` (``make run``): dogs trained on 25
-#: sheep with 30 demonstrations, tested on 5-100 sheep with 40 evaluation episodes, one DAgger
+#: sheep with 30 demonstrations, tested on 5-100 sheep (the thesis's 70 and 100 among them) with 40 evaluation episodes, one DAgger
 #: round, one limiting condition (trained on 3 sheep) (the thesis's sizes are the defaults;
 #: ``quick=True`` is a tiny version for tests)
 REDUCED = {
-    "train_sizes": (25,), "test_sizes": (5, 25, 50, 100), "n_demos": 30, "eval_episodes": 40,
+    "train_sizes": (25,), "test_sizes": (5, 25, 50, 70, 100), "n_demos": 30, "eval_episodes": 40,
     "dagger_rounds": 1, "dagger_episodes": 20, "limit_sizes": (3,), "limit_test_sizes": (3, 5, 10),
 }
 

@@ -1060,9 +1060,10 @@ def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
     """
     rows = []
     for row in summary["targets"]:
-        size = "" if row["at_target_size"] else " (smaller size)"
+        # a measurement at a smaller size than the target's says nothing about the target
+        verdict = row["verdict"] if row["at_target_size"] else "no verdict (smaller size)"
         rows.append((row["name"], f"not in the thesis; target {row['comparison']} {_number(row['target'], row['unit'])}",
-                     f"{_number(row['measured'], row['unit'])}: {row['verdict']}{size}"))
+                     f"{_number(row['measured'], row['unit'])}: {verdict}"))
     return rows
 
 

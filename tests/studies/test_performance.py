@@ -148,7 +148,7 @@ def test_the_headline_rows_of_the_combined_report(measured):
     rows = headline_rows("performance", measured.summary)
     assert [row[0] for row in rows] == [row["name"] for row in measured.summary["targets"]]
     assert all(len(row) == 3 and "not in the thesis" in row[1] for row in rows)
-    assert rows[0][2] == "n/a: not run (smaller size)"
+    assert rows[0][2] == "n/a: no verdict (smaller size)"
 
 
 def test_a_cell_holds_the_benchmarks_full_result_and_its_key(measured):
