@@ -9,7 +9,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export MPLBACKEND ?= Agg
 
-.PHONY: run full test lint bench docs clean
+.PHONY: run full test lint bench docs docs-figures clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is needed, found " + sys.version.split()[0])'
@@ -42,6 +42,10 @@ $(DOCS_STAMP): $(STAMP)
 
 docs: $(DOCS_STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
+# the study pages' figures from the last `make full`
+docs-figures: $(STAMP)
+	$(BIN)/python docs/_tools/study_figures.py results/full
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

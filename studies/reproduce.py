@@ -112,7 +112,7 @@ class BarReporter(Reporter):
         self.study = name
         self.overall.set_postfix_str(name)
         self.message(f"== study {index}/{total}: {name} ==")
-        self.bar = self._tqdm(total=None, desc=name, unit="step", position=1, leave=False, file=sys.stderr,
+        self.bar = self._tqdm(total=None, desc=name, unit="task", position=1, leave=False, file=sys.stderr,
                               disable=None, dynamic_ncols=True)
 
     def finish(self, name: str, seconds: float, ok: bool) -> None:
@@ -263,7 +263,9 @@ def reproduce(
     if unknown:
         raise ValueError(f"unknown studies {unknown}; registered: {list(STUDIES)}")
     jobs = default_jobs() if jobs is None else jobs
-    out = Path(out)
+    shown_out = Path(out)
+    # absolute: the workers of a cluster write the cells' caches, whatever their working directory
+    out = shown_out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     reproduction = Reproduction(out)
     started = time.perf_counter()
@@ -295,7 +297,7 @@ def reproduce(
     reproduction.seconds = time.perf_counter() - started
     run = {
         "mode": "quick" if quick else "full",
-        "command": _command(quick, out, only),
+        "command": _command(quick, shown_out, only),
         **setting,
         "seconds": reproduction.seconds,
         "finished": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -329,7 +331,8 @@ def reproduce(
     write_json_atomically(out / "studies.json", json_ready(index), indent=2)
     if verbose:
         status = "all studies done" if reproduction.ok else "finished with problems"
-        print(f"{status} in {_duration(reproduction.seconds)}; see {out / 'report.md'} and {out / 'report.html'}",
+        print(f"{status} in {_duration(reproduction.seconds)}; see {shown_out / 'report.md'} and "
+              f"{shown_out / 'report.html'}",
               file=sys.stderr, flush=True)
     return reproduction
 
