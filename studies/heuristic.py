@@ -241,7 +241,7 @@ def _markdown(table: pd.DataFrame, figure: str, config: HeuristicConfig) -> str:
         "# Heuristic dog across flock sizes",
         "",
         f"{config.n_episodes} episodes per flock size (seed {config.seed}), Strömbom sheep with the "
-        "thesis's parameters, heuristic dog at speed 1.5. Success: the flock's centre of mass comes "
+        "parameters of Strömbom et al. (2014), heuristic dog at speed 1.5. Success: the flock's centre of mass comes "
         "within 10 m of the goal (0, 0). Intervals: 95 % Wilson score. Steps: successful episodes only.",
         "",
         "| N | limit | successes | success rate | 95 % interval | median steps |",
