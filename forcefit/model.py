@@ -90,7 +90,7 @@ class Rollout:
         return directional_error(self.simulated_velocity, self.observed_velocity, mask)
 
 
-def _refine_heading(
+def refine_heading(
     features: FloatArray,
     headings: FloatArray,
     start: FloatArray,
@@ -98,12 +98,34 @@ def _refine_heading(
     free: np.ndarray,
     weights: FloatArray | None = None,
 ) -> tuple[FloatArray, str]:
-    """Maximise the (weighted) mean of ``u_r . unit(F_r c)`` over ``c >= 0`` with ``c[k_ref] = 1``.
+    """The cosine refinement of a heading fit: maximise the (weighted) mean of ``u_r . unit(F_r c)``.
 
-    ``features`` (n_rows, 2, K), ``headings`` (n_rows, 2) unit vectors, ``start`` (K,) the
-    linear solution; terms with ``free == False`` stay at their start value (0); ``weights``
-    (n_rows,) optional row weights. Returns the coefficients and a status string; raises if the
-    optimiser fails.
+    Over ``c >= 0`` with ``c[k_ref]`` held at its start value (1), by L-BFGS-B from ``start``.
+    :class:`ForceModel` (``heading_loss="cosine"``) calls it from the linear solution; a study
+    can call it from another start to see whether that fit reached the maximum.
+
+    Parameters
+    ----------
+    features : ndarray of shape (n_rows, 2, n_terms)
+    headings : ndarray of shape (n_rows, 2)
+        Unit vectors.
+    start : ndarray of shape (n_terms,)
+    k_ref : int
+        The reference term (inertia), held fixed.
+    free : ndarray of bool, shape (n_terms,)
+        Terms with ``False`` stay at their start value.
+    weights : ndarray of shape (n_rows,), optional
+        Row weights.
+
+    Returns
+    -------
+    coef : ndarray of shape (n_terms,)
+    status : str
+
+    Raises
+    ------
+    RuntimeError
+        When the optimiser fails (with its message).
     """
     movable = free.copy()
     movable[k_ref] = False
@@ -369,7 +391,7 @@ class ForceModel(BaseEstimator):
             active = np.insert(active, k_ref, True, axis=1)
             if self.heading_loss == "cosine":
                 for g, r in enumerate(rows):
-                    coef[g], status[g] = _refine_heading(
+                    coef[g], status[g] = refine_heading(
                         design.features[r],
                         design.headings[r],
                         coef[g],
@@ -756,4 +778,4 @@ class ForceModel(BaseEstimator):
         return "\n".join([head, *("  " + line for line in self.equations())])
 
 
-__all__ = ["ALL", "ForceModel", "Rollout"]
+__all__ = ["ALL", "ForceModel", "Rollout", "refine_heading"]

@@ -40,7 +40,7 @@ Two sweeps: flock sizes ``--sizes`` at the default noise, and noise levels ``--n
 fraction of design rows in which each term acts (``activity.csv`` per replicate).
 
 Convergence. The cosine refinement starts from the linear solution; every cosine fit is also
-maximised from the true ratios (:func:`refine_from`, same objective and L-BFGS-B settings). When
+maximised from the true ratios (:func:`refine_from`: forcefit's own refinement, another start). When
 that ends higher, the default fit stalled below a better point (``convergence.csv``); the
 smallest predicted force over the rows at the fit (``min_force``) shows whether it stopped where
 a row's force passes through zero, a kink of the objective.
@@ -336,12 +336,11 @@ def mean_cosine(design: Any, coef: np.ndarray) -> tuple[float, float]:
 
 
 def refine_from(design: Any, start: np.ndarray) -> np.ndarray:
-    """Maximise the heading fit's objective from ``start``, as forcefit's cosine refinement does.
+    """Maximise the heading fit's objective from ``start``: forcefit's cosine refinement.
 
-    The same objective (``mean_r u_r . unit(F_r c)``, reference coefficient fixed to 1, the others
-    non-negative) and the same L-BFGS-B settings as :class:`forcefit.model.ForceModel`, but from a
-    chosen start: from the true ratios it tells whether the default fit, which starts from the
-    linear solution, stopped at a lower point.
+    :func:`forcefit.model.refine_heading`, which :class:`forcefit.model.ForceModel` runs from the
+    linear solution, here from a chosen start: from the true ratios it tells whether the default
+    fit stopped at a lower point.
 
     Parameters
     ----------
@@ -354,26 +353,11 @@ def refine_from(design: Any, start: np.ndarray) -> np.ndarray:
     -------
     ndarray of shape (n_terms,)
     """
-    from scipy.optimize import minimize
+    from forcefit.model import refine_heading
 
-    features, headings = design.features, design.headings
-    weight = 1.0 / headings.shape[0]
     start = np.asarray(start, dtype=float)
-
-    def loss(x: np.ndarray) -> tuple[float, np.ndarray]:
-        c = np.concatenate([start[:1], x])
-        force = np.einsum("rak,k->ra", features, c)
-        norm = np.sqrt(np.einsum("ra,ra->r", force, force)) + 1e-12
-        unit = force / norm[:, None]
-        cos = np.einsum("ra,ra->r", headings, unit)
-        dforce = (headings - cos[:, None] * unit) * (weight / norm)[:, None]
-        return -float(weight * cos.sum()), -np.einsum("ra,rak->k", dforce, features[..., 1:])
-
-    result = minimize(
-        loss, np.maximum(start[1:], 1e-6), jac=True, method="L-BFGS-B",
-        bounds=[(0.0, None)] * (start.size - 1), options={"maxiter": 500, "gtol": 1e-10, "ftol": 1e-14},
-    )
-    return np.concatenate([start[:1], result.x])
+    acts = (design.features != 0).any(axis=(0, 1))  # as ForceModel: a term that never acts stays put
+    return refine_heading(design.features, design.headings, start, 0, acts)[0]
 
 
 def _fit(design: Any, heading_loss: str, params: Any) -> tuple[Any, dict[str, Any]]:
