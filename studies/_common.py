@@ -254,6 +254,19 @@ def write_json_atomically(path: Path, record: Any, indent: int | None = None) ->
     partial.replace(path)
 
 
+def read_cell(path: Path, key: Any, field: str = "key") -> dict[str, Any] | None:
+    """The cell cached at ``path`` if it was computed for ``key`` (stored under ``field``), else None.
+
+    A missing or unreadable file, or a cell of other settings, gives None: the cell is computed
+    again (and the file replaced).
+    """
+    try:
+        stored = json.loads(Path(path).read_text())
+    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    return stored if isinstance(stored, dict) and stored.get(field) == key else None
+
+
 #: keys of a summary that describe one run rather than its results: wall and CPU times (any key
 #: containing "seconds" or starting with "timings"), where the files went, whether a cell came
 #: from the cache, how many workers ran it and whether it printed progress

@@ -62,6 +62,7 @@ from studies._common import (
     digest,
     log,
     markdown_table,
+    read_cell,
     run_cells,
     write_json_atomically,
     write_summary,
@@ -212,35 +213,31 @@ def _policy_path(cache: Path, spec: dict[str, Any]) -> Path:
 
 def _train_policy(spec: dict[str, Any], cache: str) -> dict[str, Any]:
     """Train one policy (plain BC, or DAgger from its cached plain base); cached on disk."""
-    from threadpoolctl import threadpool_limits
-
     from dogsim.bc import BCPolicy, dagger
     from dogsim.demos import collect_demonstrations
 
     path = _policy_path(Path(cache), spec)
     info = path.with_suffix(".json")
-    if path.is_file() and info.is_file():
-        stored = json.loads(info.read_text())
-        if stored.get("spec") == spec:
-            return {**stored, "cached": True}
+    stored = read_cell(info, spec, field="spec") if path.is_file() else None
+    if stored is not None:
+        return {**stored, "cached": True}
     started, cpu = time.perf_counter(), time.process_time()
     history: list[dict[str, Any]] = []
-    with threadpool_limits(limits=1):
-        demos = collect_demonstrations(
-            spec["demo_sheep"], spec["n_demos"], spec["seed"], encoding=spec["encoding"], max_steps=spec["max_steps"]
-        )
-        if spec["kind"] == "bc":
-            policy = BCPolicy(
-                encoding=spec["encoding"], hidden_layer_sizes=tuple(spec["hidden_layer_sizes"]),
-                max_iter=spec["epochs"], random_state=spec["seed"],
-            ).fit(demos)
-        else:
-            policy = BCPolicy.load(_policy_path(Path(cache), spec["base"]))
-            history = dagger(
-                policy, demos, rounds=spec["rounds"], n_sheep=spec["env_sheep"],
-                episodes_per_round=spec["episodes_per_round"], epochs=spec["dagger_epochs"], seed=spec["seed"],
-                max_steps=spec["max_steps"],
-            ).history
+    demos = collect_demonstrations(
+        spec["demo_sheep"], spec["n_demos"], spec["seed"], encoding=spec["encoding"], max_steps=spec["max_steps"]
+    )
+    if spec["kind"] == "bc":
+        policy = BCPolicy(
+            encoding=spec["encoding"], hidden_layer_sizes=tuple(spec["hidden_layer_sizes"]),
+            max_iter=spec["epochs"], random_state=spec["seed"],
+        ).fit(demos)
+    else:
+        policy = BCPolicy.load(_policy_path(Path(cache), spec["base"]))
+        history = dagger(
+            policy, demos, rounds=spec["rounds"], n_sheep=spec["env_sheep"],
+            episodes_per_round=spec["episodes_per_round"], epochs=spec["dagger_epochs"], seed=spec["seed"],
+            max_steps=spec["max_steps"],
+        ).history
     path.parent.mkdir(parents=True, exist_ok=True)
     policy.save(path)
     record = {
@@ -258,22 +255,18 @@ def _train_policy(spec: dict[str, Any], cache: str) -> dict[str, Any]:
 
 def _evaluate_cell(policy_spec: dict[str, Any] | None, n_sheep: int, settings: dict[str, Any], cache: str) -> dict[str, Any]:
     """Evaluate one policy (None: the heuristic) on one flock size; cached on disk."""
-    from threadpoolctl import threadpool_limits
-
     from dogsim.bc import BCPolicy
     from dogsim.evaluate import evaluate
 
     key = {"policy": policy_spec, "n_sheep": n_sheep, **settings}
     name = "heuristic" if policy_spec is None else policy_name(policy_spec)
     path = Path(cache) / f"eval_{name.replace(' ', '_')}_n{n_sheep}_{digest(key)}.json"
-    if path.is_file():
-        stored = json.loads(path.read_text())
-        if stored.get("key") == key:
-            return {**stored, "cached": True}
+    stored = read_cell(path, key)
+    if stored is not None:
+        return {**stored, "cached": True}
     started, cpu = time.perf_counter(), time.process_time()
     policy: Any = "heuristic" if policy_spec is None else BCPolicy.load(_policy_path(Path(cache), policy_spec))
-    with threadpool_limits(limits=1):
-        result = evaluate(policy, n_sheep, settings["eval_episodes"], settings["eval_seed"], settings["max_steps"])
+    result = evaluate(policy, n_sheep, settings["eval_episodes"], settings["eval_seed"], settings["max_steps"])
     record = {
         "key": key,
         "name": name,

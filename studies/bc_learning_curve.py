@@ -67,6 +67,7 @@ from studies._common import (
     digest,
     log,
     markdown_table,
+    read_cell,
     run_cells,
     write_json_atomically,
     write_summary,
@@ -237,44 +238,39 @@ def _evaluation(policy: Any, spec: dict[str, Any]) -> dict[str, Any]:
 
 def _train_cell(spec: dict[str, Any], cache: str) -> dict[str, Any]:
     """Train (plain BC, or DAgger from the cached plain policy) and evaluate one cell; cached."""
-    from threadpoolctl import threadpool_limits
-
     from dogsim.bc import BCPolicy, dagger
     from dogsim.demos import collect_demonstrations
 
     cache_dir = Path(cache)
     path = _key_path(cache_dir, spec)
-    if path.is_file():
-        stored = json.loads(path.read_text())
-        if stored.get("spec") == spec:
-            stored["cached"] = True
-            return stored
+    stored = read_cell(path, spec, field="spec")
+    if stored is not None:
+        return {**stored, "cached": True}
     started, cpu = time.perf_counter(), time.process_time()
-    with threadpool_limits(limits=1):
-        demos = collect_demonstrations(
-            spec["n_sheep"], spec["t"], spec["seed"], encoding=spec["encoding"], stopped=spec["stopped"],
-            max_steps=spec["max_steps"],
+    demos = collect_demonstrations(
+        spec["n_sheep"], spec["t"], spec["seed"], encoding=spec["encoding"], stopped=spec["stopped"],
+        max_steps=spec["max_steps"],
+    )
+    rounds: list[dict[str, Any]] = []
+    if spec["kind"] == "bc":
+        policy = BCPolicy(
+            encoding=spec["encoding"], hidden_layer_sizes=tuple(spec["hidden_layer_sizes"]),
+            max_iter=spec["epochs"], random_state=spec["seed"],
+        ).fit(demos)
+        evaluation = _evaluation(policy, spec)
+    else:
+        base = _key_path(cache_dir, spec["base"]).with_suffix(".joblib")
+        policy = BCPolicy.load(base)
+
+        def after_round(entry: dict[str, Any]) -> None:
+            rounds.append({**entry, **_evaluation(policy, spec)})
+
+        dagger(
+            policy, demos, rounds=spec["rounds"], episodes_per_round=spec["episodes_per_round"],
+            epochs=spec["dagger_epochs"], seed=spec["seed"], stopped=spec["stopped"],
+            max_steps=spec["max_steps"], progress=after_round,
         )
-        rounds: list[dict[str, Any]] = []
-        if spec["kind"] == "bc":
-            policy = BCPolicy(
-                encoding=spec["encoding"], hidden_layer_sizes=tuple(spec["hidden_layer_sizes"]),
-                max_iter=spec["epochs"], random_state=spec["seed"],
-            ).fit(demos)
-            evaluation = _evaluation(policy, spec)
-        else:
-            base = _key_path(cache_dir, spec["base"]).with_suffix(".joblib")
-            policy = BCPolicy.load(base)
-
-            def after_round(entry: dict[str, Any]) -> None:
-                rounds.append({**entry, **_evaluation(policy, spec)})
-
-            dagger(
-                policy, demos, rounds=spec["rounds"], episodes_per_round=spec["episodes_per_round"],
-                epochs=spec["dagger_epochs"], seed=spec["seed"], stopped=spec["stopped"],
-                max_steps=spec["max_steps"], progress=after_round,
-            )
-            evaluation = {k: rounds[-1][k] for k in ("success_rate", "n_success", "success", "steps", "eval_seconds")}
+        evaluation = {k: rounds[-1][k] for k in ("success_rate", "n_success", "success", "steps", "eval_seconds")}
     policy.save(path.with_suffix(".joblib"))
     cell = {
         "spec": spec,

@@ -50,7 +50,7 @@ from dogsim.env import HerdingConfig
 from dogsim.evaluate import wilson_interval
 from dogsim.runner import run as run_episodes
 from dogsim.shepherd import HeuristicDog
-from studies._common import log, run_cells, write_json_atomically, write_summary
+from studies._common import log, read_cell, run_cells, write_json_atomically, write_summary
 
 #: the flock sizes of the thesis's generalisation experiments (section 3.4.1)
 THESIS_SIZES = (5, 25, 50, 100, 150)
@@ -148,10 +148,9 @@ def _cell(config: HeuristicConfig, n_sheep: int, cells: Path) -> dict[str, Any]:
         "task": task.to_dict(),
     }
     path = cells / f"n{n_sheep}_e{config.n_episodes}_s{config.seed}_t{horizon}.json"
-    if path.is_file():
-        stored = json.loads(path.read_text())
-        if stored.get("key") == key:
-            return {**stored, "cached": True}
+    stored = read_cell(path, key)
+    if stored is not None:
+        return {**stored, "cached": True}
     started = time.perf_counter()
     last = [started]
 

@@ -73,7 +73,7 @@ from forcefit.nonlinear import (
 )
 from forcefit.synthetic import HaremTruth
 from forcefit.synthetic import harem as synthetic_harem
-from studies._common import log, run_cells, write_json_atomically, write_summary
+from studies._common import log, read_cell, run_cells, write_json_atomically, write_summary
 
 #: the radii in the order of the tables
 RADII = ("repulsion", "attraction", "herder", "synchronisation")
@@ -172,14 +172,6 @@ def _data(config: NonlinearConfig) -> tuple[TrajectorySet, HaremTruth]:
     return load_harem(return_truth=True)
 
 
-def _cached(path: Path, key: dict[str, Any]) -> dict[str, Any] | None:
-    if path.is_file():
-        stored = json.loads(path.read_text())
-        if stored.get("key") == key:
-            return stored
-    return None
-
-
 def _store(path: Path, key: dict[str, Any], content: dict[str, Any]) -> None:
     write_json_atomically(path, {"key": key, **content})
 
@@ -193,7 +185,7 @@ def radii_cell(config: NonlinearConfig, data: TrajectorySet, scan: int, cells: P
     key = {"data": _description(config), "starts": config.starts, "seed": config.seed, "scan": scan,
            "width": WIDTH, "version": 2}
     path = cells / f"radii_scan{scan}_s{config.starts}_seed{config.seed}.json"
-    stored = _cached(path, key)
+    stored = read_cell(path, key)
     if stored is not None:
         return {**stored, "scan": scan, "cached": True, "seconds": 0.0}
     began = time.perf_counter()
@@ -255,7 +247,7 @@ def match_cell(
            "stride": config.stride, "free_headings": free, "version": 3,
            "start": velocity_fit.coef_.round(12).tolist()}
     path = cells / f"match_{variant}_h{config.horizon}_s{config.stride}.json"
-    stored = _cached(path, key)
+    stored = read_cell(path, key)
     if stored is not None:
         _log(config, f"{variant}: reusing {path}")
         return stored
@@ -581,7 +573,7 @@ def _profiles(config: NonlinearConfig, data: TrajectorySet, radii: dict[str, flo
     }
     key = {"data": _description(config), "radii": radii, "step": step, "version": 1}
     path = Path(config.out) / "cells" / "profiles.json"
-    stored = _cached(path, key)
+    stored = read_cell(path, key)
     if stored is not None:
         return {name: pd.DataFrame(stored[name]) for name in RADII}
     library = harem_library(width=WIDTH)

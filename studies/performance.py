@@ -83,6 +83,7 @@ from studies._common import (
     fmt,
     json_ready,
     log,
+    read_cell,
     write_json_atomically,
     write_summary,
 )
@@ -712,14 +713,10 @@ def _cell(name: str, key: dict[str, Any], cache: Path, progress: Progress) -> di
     from threadpoolctl import threadpool_limits
 
     path = cache / f"{name}-{digest(key)}.json"
-    if path.is_file():
-        try:
-            stored = json.loads(path.read_text())
-        except json.JSONDecodeError:
-            stored = None
-        if isinstance(stored, dict) and stored.get("key") == key:
-            progress.say(f"{name}: reusing {path.name}")
-            return {**stored, "cached": True}
+    stored = read_cell(path, key)
+    if stored is not None:
+        progress.say(f"{name}: reusing {path.name}")
+        return {**stored, "cached": True}
     for module in _PRELOAD[key["benchmark"]]:
         importlib.import_module(module)
     with progress.step(f"{name}: measuring"):

@@ -43,7 +43,7 @@ import sys
 import time
 import traceback
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -279,11 +279,8 @@ def reproduce(
                     bars.start(name, index, len(names))
                 begun = time.perf_counter()
                 try:
-                    if bars is not None:
-                        with reporting(bars):
-                            result = _resolve(STUDIES[name].entry)(out, quick, setting["n_jobs"], True)
-                    else:
-                        result = _resolve(STUDIES[name].entry)(out, quick, setting["n_jobs"], False)
+                    with reporting(bars) if bars is not None else nullcontext():
+                        result = _resolve(STUDIES[name].entry)(out, quick, setting["n_jobs"], bars is not None)
                     outcome = Outcome(name, time.perf_counter() - begun, result)
                 except Exception:  # a failed study is reported; the others still run
                     outcome = Outcome(name, time.perf_counter() - begun, error=traceback.format_exc())

@@ -61,7 +61,6 @@ of Strömbom et al. (2014).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import shlex
 import sys
@@ -81,6 +80,7 @@ from studies._common import (
     json_ready,
     log,
     markdown_table,
+    read_cell,
     records,
     run_cells,
     write_json_atomically,
@@ -438,10 +438,9 @@ def recovery_cell(spec: dict[str, Any], cache: str) -> dict[str, Any]:
     from dogsim.runner import run
 
     path = _cell_path(Path(cache), spec)
-    if path.is_file():
-        stored = json.loads(path.read_text())
-        if stored.get("key") == spec:
-            return {**stored, "cached": True}
+    stored = read_cell(path, spec)
+    if stored is not None:
+        return {**stored, "cached": True}
     started = time.perf_counter()
     params = FlockParams(**spec["flock"])
     first, stop = spec["episodes"]

@@ -59,7 +59,7 @@ from matplotlib.figure import Figure
 from forcefit.library import harem as harem_library
 from forcefit.regressors import NonNegativeLeastSquares, TimeVaryingCoefficients
 from forcefit.synthetic import DEFAULT_COEFFICIENTS, CoefficientChange, harem
-from studies._common import log, run_cells, write_json_atomically, write_summary
+from studies._common import log, read_cell, run_cells, write_json_atomically, write_summary
 
 #: the harem's terms, in library order
 TERMS = (
@@ -412,10 +412,9 @@ def _cell(config: TimeVaryingConfig, seed: int, cells: Path) -> dict[str, Any]:
         "estimator": repr(TimeVaryingCoefficients()),
     }
     path = cells / f"seed{seed}.json"
-    if path.is_file():
-        stored = json.loads(path.read_text())
-        if stored.get("key") == key:
-            return {**stored, "cached": True}
+    stored = read_cell(path, key)
+    if stored is not None:
+        return {**stored, "cached": True}
     started = time.perf_counter()
     scenario = change_scenario(config, seed)
     X, y, frame = scenario["X"], scenario["y"], scenario["frame"]

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 import studies.reproduce as entry
-from studies._common import split_run_facts, write_summary
+from studies._common import read_cell, split_run_facts, write_json_atomically, write_summary
 from tests.studies import tiny
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -54,6 +54,16 @@ def test_the_run_facts_go_to_run_json_and_the_results_stay(tmp_path):
     assert json.loads((tmp_path / "summary.json").read_text()) == results
     assert json.loads((tmp_path / "run.json").read_text()) == run
     assert not list(tmp_path.glob("*.part"))
+
+
+def test_a_cached_cell_is_read_back_only_for_its_own_key(tmp_path):
+    path = tmp_path / "cell.json"
+    assert read_cell(path, {"seed": 0}) is None  # no file yet
+    write_json_atomically(path, {"key": {"seed": 0}, "value": 1.5})
+    assert read_cell(path, {"seed": 0}) == {"key": {"seed": 0}, "value": 1.5}
+    assert read_cell(path, {"seed": 1}) is None and read_cell(path, {"seed": 0}, field="spec") is None
+    path.write_text('{"key": {"seed": 0}, "val')  # a file cut short is computed again, not an error
+    assert read_cell(path, {"seed": 0}) is None
 
 
 def test_a_study_report_becomes_a_section_with_its_paths_moved():
