@@ -1530,7 +1530,8 @@ def run(config: FishConfig | None = None) -> FishResult:
     zoned = ("repulsion", "attraction", "synchronisation", "wall")  # term names = radius names
     unidentified = [term for term in zoned if not (coef_wide[term] > 0).any()]
     summary: dict[str, Any] = {
-        "data": str(path),
+        # the bundled recording by name (its path is the installation's); a user's file by its path
+        "data": f"trajectorytools: {path.name}" if config.data is None else str(path),
         "n_frames": raw.n_frames,
         "n_fish": raw.n_agents,
         "fps": raw.fps,
