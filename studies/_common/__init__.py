@@ -1,0 +1,157 @@
+"""What the studies share: one study contract, and progress, caches, cells and output files.
+
+Submodules, by concern:
+
+============  =====================================================================================
+``config``    :func:`setting` and :class:`StudyConfig`: a study's settings with their help, quick
+              values and checkers; ``effective()``, ``validate()``, ``record()``
+``checks``    the checkers of settings (``positive_int``, ``sequence_of(...)``, ...)
+``cli``       options made from settings dataclasses and back; :class:`Mode`
+``study``     :class:`Result`, :class:`StudyDefinition` (the generated ``main`` and
+              ``reproduce``), :func:`start`
+``progress``  :class:`Reporter`, :class:`Progress`, :func:`log`
+``cells``     :class:`Cache`, :func:`read_cell`, :func:`run_cells`
+``output``    JSON-ready values, atomic files, ``summary.json`` and ``run.json``, report tables
+============  =====================================================================================
+
+Progress goes through one *reporter*: by default every message is a line on stderr (or the
+stream a :class:`Progress` names); ``python -m studies reproduce`` installs progress bars with
+:func:`reporting`, and the same messages then scroll above the bars.
+
+The study contract
+------------------
+A study module is *converted* to the contract when it has:
+
+1. ``Config``: a frozen dataclass subclassing :class:`StudyConfig`, with
+   ``study: ClassVar[str] = "<name>"`` and every field a ``setting(default, help=...)`` that
+   carries its quick value (``quick=``: a value, or a callable such as ``at_most(25)``), its
+   checker (``check=``, from :mod:`studies._common.checks`) and, where the defaults do not fit,
+   its option's name, metavar, choices and nargs. ``out``, ``quick``, ``n_jobs`` and ``verbose``
+   are inherited (redeclare ``quick`` only to say what quick mode does beyond the quick values,
+   with ``quick=True`` when ``run`` reads ``config.quick``); rules between settings go in
+   ``check()``; no ``effective()`` or ``validate()`` of its own, and no default written twice.
+2. ``run(config=None) -> Result``: it begins with ``config, out, clock = start(Config, config)``,
+   writes ``summary.json`` (``"config": config.record()``) with :func:`write_summary`,
+   ``report.md`` and its figures into ``out``, and returns :class:`Result` (a subclass only to add
+   attributes of its own).
+3. ``headline_rows(summary)``: the rows ``(quantity, the thesis's number, ours)`` of the combined
+   report, beside the study; its reader is removed from
+   ``studies.reproduce.UNCONVERTED_HEADLINES``.
+4. ``STUDY = StudyDefinition(Config, run, headline_rows, description="...")``,
+   ``main = STUDY.main``, ``reproduce = STUDY.reproduce`` and
+   ``if __name__ == "__main__": sys.exit(main())``: no ``build_parser``, no argparse, no
+   ``reproduce`` or ``*Result`` class of its own. The registry entry
+   (``studies.reproduce.STUDIES``) stays ``"studies.<name>:reproduce"``.
+5. Its options from before the conversion (``python -m studies.<name> --help``), and the ones it
+   adds, are listed in ``tests/studies/test_cli.py``, and that test passes: the same names,
+   metavars, nargs, choices and defaults, refused values with the same messages.
+6. A study that fits data takes ``data`` (a long CSV read with :func:`forcefit.data.read_csv`,
+   ``omit_default=True``) and ``fps`` for a CSV without an fps column.
+7. Measured results are on its page, ``docs/studies/<name>.md``, not in its docstrings.
+"""
+
+from studies._common.cells import Cache, read_cell, run_cells
+from studies._common.checks import (
+    Check,
+    is_integer,
+    is_number,
+    items_of,
+    non_negative_int,
+    non_negative_ints,
+    non_negative_number,
+    non_negative_numbers,
+    nonzero_int,
+    one_of,
+    optional,
+    positive_int,
+    positive_ints,
+    positive_number,
+    positive_numbers,
+    sequence_of,
+)
+from studies._common.cli import Mode, add_arguments, from_arguments
+from studies._common.config import (
+    NOT_QUICK,
+    Setting,
+    StudyConfig,
+    at_most,
+    first,
+    setting,
+    settings,
+)
+from studies._common.output import (
+    RUN_KEYS,
+    digest,
+    file_digest,
+    fmt,
+    json_ready,
+    markdown_table,
+    records,
+    split_run_facts,
+    write_json_atomically,
+    write_summary,
+)
+from studies._common.progress import Progress, Reporter, log, reporter, reporting
+from studies._common.study import (
+    Clock,
+    HeadlineRow,
+    Result,
+    StudyDefinition,
+    build_parser,
+    run_command_line,
+    start,
+)
+
+__all__ = [
+    "NOT_QUICK",
+    "RUN_KEYS",
+    "Cache",
+    "Check",
+    "Clock",
+    "HeadlineRow",
+    "Mode",
+    "Progress",
+    "Reporter",
+    "Result",
+    "Setting",
+    "StudyConfig",
+    "StudyDefinition",
+    "add_arguments",
+    "at_most",
+    "build_parser",
+    "digest",
+    "file_digest",
+    "first",
+    "fmt",
+    "from_arguments",
+    "is_integer",
+    "is_number",
+    "items_of",
+    "json_ready",
+    "log",
+    "markdown_table",
+    "non_negative_int",
+    "non_negative_ints",
+    "non_negative_number",
+    "non_negative_numbers",
+    "nonzero_int",
+    "one_of",
+    "optional",
+    "positive_int",
+    "positive_ints",
+    "positive_number",
+    "positive_numbers",
+    "read_cell",
+    "records",
+    "reporter",
+    "reporting",
+    "run_cells",
+    "run_command_line",
+    "sequence_of",
+    "setting",
+    "settings",
+    "split_run_facts",
+    "start",
+    "write_json_atomically",
+    "write_summary",
+]
