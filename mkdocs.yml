@@ -83,9 +83,11 @@ nav:
           - dogsim.env: api/dogsim/env.md
           - dogsim.runner: api/dogsim/runner.md
           - dogsim.evaluate: api/dogsim/evaluate.md
+          - dogsim.render: api/dogsim/render.md
           - dogsim.demos: api/dogsim/demos.md
           - dogsim.encodings: api/dogsim/encodings.md
           - dogsim.bc: api/dogsim/bc.md
+          - dogsim.policies: api/dogsim/policies.md
           - dogsim.datasets: api/dogsim/datasets.md
           - dogsim.cli: api/dogsim/cli.md
       - studies: api/studies.md

@@ -6,10 +6,12 @@ behavioural cloning of the dog.
 :mod:`dogsim.shepherd`     the heuristic dog (:class:`HeuristicDog`, :class:`DogCommand`)
 :mod:`dogsim.env`          task, batched state and simulator, observations, the gymnasium env
 :mod:`dogsim.runner`       many episodes at once under a controller or a policy (:func:`run`)
-:mod:`dogsim.evaluate`     success rates with Wilson intervals, steps to goal, pictures
+:mod:`dogsim.evaluate`     success rates with Wilson intervals, steps to goal
+:mod:`dogsim.render`       pictures: a frame as an RGB array, a recorded episode as a plot
 :mod:`dogsim.demos`        expert demonstrations (:func:`collect_demonstrations`), DAgger labels
 :mod:`dogsim.encodings`    what a learned dog observes: the thesis's ten values, or relative
 :mod:`dogsim.bc`           the cloned dog (:class:`BCPolicy`, scikit-learn) and :func:`dagger`
+:mod:`dogsim.policies`     a dog by name or from a saved file (:func:`load_policy`)
 :mod:`dogsim.datasets`     simulated herding as forcefit trajectories
 :mod:`dogsim.cli`          the ``dogsim`` command (evaluate, simulate, train)
 =========================  ==============================================================
@@ -22,12 +24,14 @@ success rate  1.000  (95% Wilson interval 0.676-1.000; 8/8)
 median steps to goal  397  (successful episodes)
 time  ... s
 
-The thesis's evaluation, ``dogsim.evaluate("heuristic", n_sheep=25)`` (125 episodes of at most
-500 steps), gives a success rate of 0.848 (95 % interval 0.775-0.900) and a median of 353 steps
-(``docs/tutorials/shepherding.md``).
+The modules import one way only, each from those before it: ``flock -> shepherd -> render ->
+env -> runner -> evaluate, encodings, datasets -> demos -> bc -> policies -> cli``. The sheep
+and the dog's rules take arrays, drawing takes arrays, and policy loading sits above the cloned
+dog, so that no module needs one that is built on it.
 
 :mod:`dogsim.bc`, :mod:`dogsim.demos` and :mod:`dogsim.encodings` are imported on their own
-(``from dogsim.bc import BCPolicy``), so that ``import dogsim`` does not load scikit-learn.
+(``from dogsim.bc import BCPolicy``), so that ``import dogsim`` does not load scikit-learn
+(:func:`load_policy` imports it only to read a saved policy).
 """
 
 from dogsim.env import (
@@ -44,13 +48,13 @@ from dogsim.env import (
 )
 from dogsim.evaluate import EvaluationResult, evaluate, wilson_interval
 from dogsim.flock import FlockParams, StrombomFlock
+from dogsim.policies import load_policy
 from dogsim.runner import (
     LabelledStates,
     PolicyController,
     Recording,
     RunResult,
     as_controller,
-    load_policy,
     run,
 )
 from dogsim.shepherd import DogCommand, HeuristicDog

@@ -454,11 +454,6 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         return policy
 
 
-def is_saved_policy(payload: Any) -> bool:
-    """Whether ``payload`` (a loaded joblib file) is what :meth:`BCPolicy.save` writes."""
-    return isinstance(payload, dict) and payload.get("format") == SAVE_FORMAT
-
-
 # -- DAgger -------------------------------------------------------------------------------------
 
 
@@ -637,5 +632,4 @@ __all__ = [
     "DAggerResult",
     "dagger",
     "default_epochs",
-    "is_saved_policy",
 ]

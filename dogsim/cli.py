@@ -10,8 +10,8 @@
 
 Each subcommand is a ``(configure, handler)`` pair in :data:`COMMANDS`: ``configure(parser)``
 adds its arguments, ``handler(args) -> int`` runs it. A new subcommand (``dogsim train``)
-registers itself there. Policies are resolved by :func:`load_policy` (``"heuristic"``, or the
-path of a policy saved with joblib).
+registers itself there. Policies are resolved by :func:`dogsim.policies.load_policy`
+(``"heuristic"``, or the path of a policy saved with joblib).
 """
 
 from __future__ import annotations
@@ -25,7 +25,9 @@ from typing import Any
 
 from dogsim.env import HerdingConfig
 from dogsim.flock import FlockParams
-from dogsim.runner import load_policy, run
+from dogsim.policies import load_policy
+from dogsim.render import plot_episode, pyplot
+from dogsim.runner import run
 
 
 def _count(minimum: int) -> Callable[[str], int]:
@@ -119,8 +121,6 @@ def _configure_simulate(parser: argparse.ArgumentParser) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from dogsim.evaluate import _pyplot, plot_episode
-
     policy = load_policy(args.policy)
     config = config_from_args(args)
     result = run(policy, args.sheep, seed=args.seed, episodes=[args.episode], config=config, record=True)
@@ -130,7 +130,7 @@ def _simulate(args: argparse.Namespace) -> int:
         f"{args.sheep} sheep, seed {args.seed}, episode {args.episode}: "
         f"{outcome} after {int(result.steps[0])} steps"
     )
-    plt = _pyplot()
+    plt = pyplot()
     figure, ax = plt.subplots(figsize=(9, 7))
     plot_episode(result.recording, 0, config, ax=ax, title=title)
     figure.tight_layout()

@@ -53,11 +53,18 @@ from dogsim._typing import (
 from dogsim.flock import (
     FlockParams,
     StrombomFlock,
+    centre_of_mass,
     check_flock_arrays,
     initial_flock,
     noise_from_uniforms,
 )
-from dogsim.shepherd import collecting_threshold, furthest_sheep, is_collecting
+from dogsim.render import draw_frame
+from dogsim.shepherd import (
+    collecting_threshold,
+    furthest_sheep,
+    is_collecting,
+    nearest_sheep_distance,
+)
 
 #: the eight actions' unit vectors, shape (8, 2): action k points at angle k * 45 degrees
 #: counter-clockwise from +x, i.e. E, NE, N, NW, W, SW, S, SE
@@ -305,7 +312,7 @@ class HerdingState:
     @cached_property
     def centre(self) -> EpisodeVectors:
         """The flock's centre of mass, shape (n_episodes, 2)."""
-        return self.sheep.sum(axis=1) / self.n_sheep
+        return centre_of_mass(self.sheep)
 
     @cached_property
     def _furthest(self) -> tuple[IntArray, FloatArray]:
@@ -353,8 +360,7 @@ class HerdingState:
     @cached_property
     def nearest_sheep_distance(self) -> FloatArray:
         """Distance from the dog to its nearest sheep, shape (n_episodes,)."""
-        offset = self.sheep - self.dog[:, None, :]
-        return np.sqrt(np.einsum("bnk,bnk->bn", offset, offset).min(axis=1))
+        return nearest_sheep_distance(self.sheep, self.dog)
 
     # -- batches --------------------------------------------------------------------------------
     def select(self, rows: IntArray | BoolArray) -> HerdingState:
@@ -522,7 +528,7 @@ class HerdingSimulation:
             )
         self._clock += 1
         steps = state.steps + running
-        centre = sheep.sum(axis=1) / self.n_sheep
+        centre = centre_of_mass(sheep)
         offset = centre - np.asarray(self.config.goal)
         goal_distance = np.sqrt(np.einsum("bk,bk->b", offset, offset))
         success = state.success | (running & (goal_distance < self.config.goal_radius))
@@ -705,9 +711,17 @@ class HerdingEnv(gymnasium.Env):
         """The field, flock, dog (with its path so far) and goal as an RGB array (``rgb_array`` mode)."""
         if self.render_mode is None:
             return None
-        from dogsim.evaluate import draw_state  # matplotlib, imported lazily
-
-        return draw_state(self.state, trail=np.array(self._trail))
+        state = self.state
+        config = self.config
+        return draw_frame(
+            state.sheep[0],
+            state.dog[0],
+            field=config.flock,
+            goal=config.goal,
+            goal_radius=config.goal_radius,
+            collecting=bool(state.collecting[0]),
+            trail=np.array(self._trail),
+        )
 
 
 def _register() -> None:

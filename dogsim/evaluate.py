@@ -6,23 +6,22 @@ seeded episodes under one policy with one policy call per step for all episodes
 (:func:`dogsim.runner.run`) and reports the success rate with a 95 % Wilson score interval and
 the median number of steps of the successful episodes.
 
-Plotting needs matplotlib (imported only when a picture is drawn).
+The pictures are :mod:`dogsim.render`'s (:func:`~dogsim.render.plot_episode` and
+:func:`~dogsim.render.draw_state` are importable from here too).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from dogsim._typing import BoolArray, IntArray
-from dogsim.env import HerdingConfig, HerdingState, check_count
-from dogsim.runner import Recording, run
-
-if TYPE_CHECKING:
-    from matplotlib.axes import Axes
+from dogsim.env import HerdingConfig, check_count
+from dogsim.render import draw_state, plot_episode
+from dogsim.runner import run
 
 #: the normal quantile of a two-sided 95 % interval
 _Z95 = 1.959963984540054
@@ -174,8 +173,9 @@ def evaluate(
     Parameters
     ----------
     policy : controller, observation policy, or str
-        ``"heuristic"``, a ``.joblib`` path, a controller (``command(state)``) or an
-        observation policy (``act(observations)`` or a callable); see :mod:`dogsim.runner`.
+        ``"heuristic"``, a controller (``command(state)``) or an observation policy
+        (``act(observations)`` or a callable); see :mod:`dogsim.runner`. A saved policy is read
+        with :func:`dogsim.policies.load_policy` first.
     n_sheep : int
     n_episodes : int, default 125
         Episodes 0..n_episodes-1 of ``seed``.
@@ -206,135 +206,6 @@ def evaluate(
         seconds=result.seconds,
         config=config,
     )
-
-
-# -- pictures ---------------------------------------------------------------------------------
-
-_COLLECT = "#d95f02"
-_DRIVE = "#1b9e77"
-
-
-def _pyplot() -> Any:
-    try:
-        import matplotlib.pyplot as plt
-    except ImportError as error:  # pragma: no cover - matplotlib is a dependency
-        raise ImportError("plotting needs matplotlib: pip install matplotlib") from error
-    return plt
-
-
-def _draw_field(ax: Axes, config: HerdingConfig) -> None:
-    from matplotlib.patches import Circle, Rectangle
-
-    f = config.flock
-    ax.add_patch(Rectangle((0, 0), f.field_size, f.field_size, fill=False, ec="0.3", lw=1.0, label="field"))
-    side = f.start_high - f.start_low
-    ax.add_patch(
-        Rectangle((f.start_low, f.start_low), side, side, fill=False, ec="0.6", ls=":", lw=1.0, label="sheep start")
-    )
-    ax.add_patch(
-        Circle(config.goal, config.goal_radius, color="gold", alpha=0.5, zorder=1, label="goal")
-    )
-
-
-def plot_episode(
-    recording: Recording,
-    episode: int = 0,
-    config: HerdingConfig | None = None,
-    ax: Axes | None = None,
-    title: str | None = None,
-) -> Axes:
-    """Draw one recorded episode: field, goal, sheep paths, and the dog's path by phase.
-
-    Parameters
-    ----------
-    recording : Recording
-        From ``run(..., record=True)``.
-    episode : int
-        Row of the episode in the recording.
-    config : HerdingConfig, optional
-        The configuration of the run (for the field and the goal).
-    ax : matplotlib Axes, optional
-    title : str, optional
-
-    Returns
-    -------
-    matplotlib Axes
-    """
-    from matplotlib.collections import LineCollection
-
-    plt = _pyplot()
-    config = HerdingConfig() if config is None else config
-    n_episodes = recording.dog.shape[1]
-    if not isinstance(episode, int | np.integer) or not 0 <= episode < n_episodes:
-        raise ValueError(f"episode must be an integer in [0, {n_episodes}), got {episode!r}")
-    if ax is None:
-        _, ax = plt.subplots(figsize=(9, 7))
-    last = int(recording.steps[episode])
-    sheep = recording.sheep[: last + 1, episode]
-    dog = recording.dog[: last + 1, episode]
-    centre = recording.centre[: last + 1, episode]
-    collecting = recording.collecting[:last, episode]
-    _draw_field(ax, config)
-    paths = LineCollection(np.transpose(sheep, (1, 0, 2)), colors="0.55", linewidths=0.4, alpha=0.5, zorder=2)
-    ax.add_collection(paths)
-    ax.scatter(*sheep[0].T, s=6, c="0.7", zorder=3, label="sheep at start")
-    ax.scatter(*sheep[-1].T, s=8, c="k", zorder=4, label="sheep at end")
-    ax.plot(*centre.T, c="purple", lw=1.0, ls="--", zorder=4, label="centre of mass")
-    segments = np.stack([dog[:-1], dog[1:]], axis=1)
-    colours = np.where(collecting, _COLLECT, _DRIVE)
-    ax.add_collection(LineCollection(segments, colors=colours, linewidths=1.6, zorder=5))
-    ax.plot([], [], c=_COLLECT, lw=1.6, label="dog collecting")
-    ax.plot([], [], c=_DRIVE, lw=1.6, label="dog driving")
-    ax.scatter(*dog[0], marker="^", s=60, c="tab:red", zorder=6, label="dog start")
-    ax.scatter(*dog[-1], marker="s", s=40, c="tab:red", zorder=6, label="dog end")
-    points = np.concatenate([sheep.reshape(-1, 2), dog, [config.goal]])
-    size = config.flock.field_size
-    low = np.minimum(points.min(axis=0), 0.0) - 10.0
-    high = np.maximum(points.max(axis=0), size) + 10.0
-    ax.set_xlim(low[0], high[0])
-    ax.set_ylim(low[1], high[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    if title is not None:
-        ax.set_title(title)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
-    return ax
-
-
-def draw_state(state: HerdingState, trail: np.ndarray | None = None, size: int = 480) -> np.ndarray:
-    """A picture of the first episode of ``state`` as an RGB array of shape (size, size, 3), uint8.
-
-    Parameters
-    ----------
-    state : HerdingState
-    trail : ndarray of shape (n_points, 2), optional
-        The dog's path so far.
-    size : int
-        Width and height in pixels.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    figure = Figure(figsize=(size / 100, size / 100), dpi=100)
-    canvas = FigureCanvasAgg(figure)
-    ax = figure.add_axes((0, 0, 1, 1))
-    config = state.config
-    _draw_field(ax, config)
-    ax.scatter(*state.sheep[0].T, s=5, c="k")
-    ax.scatter(*state.centre[0], marker="+", s=40, c="purple")
-    if trail is not None and len(trail) > 1:
-        ax.plot(*np.asarray(trail).T, c="tab:red", lw=0.8)
-    colour = _COLLECT if state.collecting[0] else _DRIVE
-    ax.scatter(*state.dog[0], marker="^", s=50, c=colour)
-    field_size = config.flock.field_size
-    ax.set_xlim(-0.05 * field_size, 1.05 * field_size)
-    ax.set_ylim(-0.05 * field_size, 1.05 * field_size)
-    ax.set_aspect("equal")
-    ax.axis("off")
-    canvas.draw()
-    image = np.asarray(canvas.buffer_rgba())[..., :3]
-    return np.array(image, dtype=np.uint8)
 
 
 __all__ = ["EvaluationResult", "draw_state", "evaluate", "plot_episode", "wilson_interval"]

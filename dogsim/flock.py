@@ -341,6 +341,21 @@ def _as_arrays(positions: object, headings: object, dog: object) -> tuple[FlockA
     )
 
 
+def centre_of_mass(positions: FlockArray) -> EpisodeVectors:
+    """The flock's centre of mass in every episode.
+
+    Parameters
+    ----------
+    positions : ndarray of shape (..., n_sheep, 2)
+        E.g. (n_episodes, n_sheep, 2).
+
+    Returns
+    -------
+    ndarray of shape (..., 2)
+    """
+    return positions.sum(axis=-2) / positions.shape[-2]
+
+
 def initial_flock(rng: np.random.Generator, n_sheep: int, params: FlockParams) -> tuple[FlockArray, FlockArray]:
     """Draw one episode's starting flock from ``rng``.
 
@@ -373,6 +388,7 @@ def noise_from_uniforms(uniforms: np.ndarray, p: float) -> tuple[FlockArray, Boo
 __all__ = [
     "FlockParams",
     "StrombomFlock",
+    "centre_of_mass",
     "check_flock_arrays",
     "initial_flock",
     "noise_from_uniforms",

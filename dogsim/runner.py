@@ -119,58 +119,34 @@ class PolicyController:
         return DogCommand(state.config.dog_speed * direction, direction)
 
 
-#: policy names that :func:`load_policy` resolves, and what they make
+#: controllers by name: what :func:`as_controller` (and so :func:`run`) makes of a name
 POLICIES: dict[str, Callable[[], Any]] = {"heuristic": HeuristicDog}
 
 
-def load_policy(spec: Any) -> Any:
-    """Resolve a policy from its name or the path of a saved policy.
+def as_controller(policy: Any) -> Controller:
+    """A controller for ``policy``.
 
     Parameters
     ----------
-    spec : str or path or policy object
-        A name in :data:`POLICIES` (``"heuristic"``), a path to a policy saved with
-        ``joblib.dump`` (``.joblib``), or a policy/controller object (returned as it is). A
-        file written by :meth:`dogsim.bc.BCPolicy.save` is checked (format tag and version)
-        and its :class:`~dogsim.bc.BCPolicy` returned.
+    policy : controller, observation policy or str
+        A controller (``command(state)``) is returned as it is; a name in :data:`POLICIES`
+        (``"heuristic"``) makes that controller; an observation policy (``act(observations)``
+        or a callable) is wrapped in :class:`PolicyController`. A saved policy (a ``.joblib``
+        file) is read by :func:`dogsim.policies.load_policy` first, which checks what it holds.
 
     Returns
     -------
-    object
-        A controller or an observation policy (see :func:`as_controller`).
+    Controller
     """
-    if not isinstance(spec, str | os.PathLike):
-        return spec
-    text = os.fspath(spec)
-    if text in POLICIES:
-        return POLICIES[text]()
-    if text.endswith(".joblib"):
-        if not os.path.isfile(text):
-            raise FileNotFoundError(f"no saved policy at {text!r}")
-        import joblib
-
-        try:
-            policy = joblib.load(text)
-        except Exception as error:  # pickle raises many kinds of errors on a foreign file
-            raise ValueError(f"{text!r} does not hold a policy: joblib could not read it ({error})") from None
-        from dogsim.bc import BCPolicy, is_saved_policy
-
-        if is_saved_policy(policy):  # written by BCPolicy.save: format and version checked
-            return BCPolicy.from_payload(policy, text)
-        try:
-            as_controller(policy)
-        except TypeError as error:
-            raise ValueError(f"{text!r} does not hold a policy: {error}") from None
-        return policy
-    names = " or ".join(repr(n) for n in POLICIES)
-    raise ValueError(f"unknown policy {text!r}: expected {names} or a path to a saved policy (.joblib)")
-
-
-def as_controller(policy: Any) -> Controller:
-    """A controller for ``policy``: controllers as they are, names and paths through
-    :func:`load_policy`, observation policies wrapped in :class:`PolicyController`."""
     if isinstance(policy, str | os.PathLike):
-        policy = load_policy(policy)
+        text = os.fspath(policy)
+        if text not in POLICIES:
+            names = " or ".join(repr(n) for n in POLICIES)
+            raise ValueError(
+                f"unknown policy {text!r}: expected {names}, a controller or an observation policy "
+                "(read a saved policy with dogsim.policies.load_policy)"
+            )
+        policy = POLICIES[text]()
     command = getattr(policy, "command", None)
     if callable(command):
         return policy
@@ -194,6 +170,8 @@ class Recording:
         collects), False when it drives.
     steps : ndarray of int, shape (n_episodes,)
         Steps each episode took.
+    config : HerdingConfig or None
+        The task that was run (:func:`run` sets it).
     """
 
     sheep: np.ndarray
@@ -201,6 +179,7 @@ class Recording:
     centre: np.ndarray
     collecting: np.ndarray
     steps: IntArray
+    config: HerdingConfig | None = None
 
 
 @dataclass
@@ -296,8 +275,7 @@ def run(
     Parameters
     ----------
     policy : controller, observation policy, or str
-        See the module docstring; ``"heuristic"`` or a ``.joblib`` path are loaded by
-        :func:`load_policy`.
+        See the module docstring; a name (``"heuristic"``) is made by :func:`as_controller`.
     n_sheep : int
     n_episodes : int, default 125
         Episodes 0..n_episodes-1 of ``seed`` (ignored when ``episodes`` is given).
@@ -384,6 +362,7 @@ def run(
             centre=np.stack([f[2] for f in frames]),
             collecting=np.stack([f[3] for f in frames]),
             steps=state.steps.copy(),
+            config=config,
         )
     labelled = None
     if label_with is not None:
@@ -431,6 +410,5 @@ __all__ = [
     "Recording",
     "RunResult",
     "as_controller",
-    "load_policy",
     "run",
 ]

@@ -15,25 +15,27 @@ The speed is ``delta_s = 1.5`` (the configuration's ``dog_speed``) in both phase
 (section 2.2) instead gives the dog 1.5 while collecting and 0.6 while driving; that variant is
 ``HeuristicDog(driving_speed=0.6)``.
 
-The dog is a *controller*: it sees the whole batched state (all sheep, for the stop rule) and
-returns a :class:`DogCommand` with the displacement it makes and its continuous desired
-direction (what behavioural cloning snaps to the nearest of the eight actions,
-:func:`dogsim.env.snap_to_action`).
+The rules take arrays: :meth:`HeuristicDog.move` is the move of a batch of episodes from the
+sheep's and the dog's positions, the goal, ``r_a`` and the dog's speed. As a *controller*
+(:meth:`HeuristicDog.command`) the dog reads those from the batched state of the simulator (all
+sheep, for the stop rule; :class:`dogsim.env.HerdingState` is one, but any object with the
+attributes of :class:`HerdView` will do) and returns a :class:`DogCommand` with the
+displacement it makes and its continuous desired direction (what behavioural cloning snaps to
+the nearest of the eight actions, :func:`dogsim.env.snap_to_action`). This module does not know
+the simulator's types: the simulator imports it, never the reverse.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from dogsim._typing import BoolArray, EpisodeVectors, FloatArray, FlockArray
+from dogsim.flock import centre_of_mass
 from forcefit.neighbours import unit_vectors
-
-if TYPE_CHECKING:
-    from dogsim.env import HerdingState
 
 
 def collecting_threshold(n_sheep: int, r_a: float) -> float:
@@ -64,6 +66,22 @@ def furthest_sheep(sheep: FlockArray, centre: EpisodeVectors) -> tuple[np.ndarra
     distance = np.sqrt(np.einsum("bnk,bnk->bn", offset, offset))
     index = np.argmax(distance, axis=1)
     return index, distance[np.arange(sheep.shape[0]), index]
+
+
+def nearest_sheep_distance(sheep: FlockArray, dog: EpisodeVectors) -> FloatArray:
+    """Distance from the dog to its nearest sheep in every episode.
+
+    Parameters
+    ----------
+    sheep : ndarray of shape (n_episodes, n_sheep, 2)
+    dog : ndarray of shape (n_episodes, 2)
+
+    Returns
+    -------
+    ndarray of shape (n_episodes,)
+    """
+    offset = sheep - dog[:, None, :]
+    return np.sqrt(np.einsum("bnk,bnk->bn", offset, offset).min(axis=1))
 
 
 def heuristic_targets(
@@ -125,6 +143,31 @@ class DogCommand:
     target: EpisodeVectors | None = None
 
 
+class HerdView(Protocol):
+    """What :meth:`HeuristicDog.command` reads of a batch of episodes.
+
+    :class:`dogsim.env.HerdingState` is one. ``config`` needs ``config.flock.r_a`` (a
+    :class:`dogsim.flock.FlockParams`) and ``config.dog_speed``, as a
+    :class:`dogsim.env.HerdingConfig` has them.
+    """
+
+    @property
+    def sheep(self) -> FlockArray:
+        """Sheep positions, shape (n_episodes, n_sheep, 2)."""
+
+    @property
+    def dog(self) -> EpisodeVectors:
+        """The dog's position, shape (n_episodes, 2)."""
+
+    @property
+    def goal(self) -> EpisodeVectors:
+        """The goal, shape (n_episodes, 2)."""
+
+    @property
+    def config(self) -> Any:
+        """The task: ``flock.r_a`` and ``dog_speed``."""
+
+
 class HeuristicDog:
     """Strömbom's collecting-and-driving dog as a batched controller.
 
@@ -150,6 +193,14 @@ class HeuristicDog:
     array([ True,  True,  True])
     >>> np.linalg.norm(command.displacement, axis=1).round(2)
     array([1.5, 1.5, 1.5])
+
+    The same rules from arrays: a compact flock of three sheep near (100, 100) and the goal at the
+    origin, so the dog drives; it heads for the point ``r_a sqrt(3)`` behind the centre.
+
+    >>> sheep = np.array([[[100.0, 100.0], [102.0, 100.0], [100.0, 102.0]]])
+    >>> command = dog.move(sheep, np.array([[150.0, 150.0]]), np.zeros(2), r_a=2.0, dog_speed=1.5)
+    >>> command.collecting, command.target.round(2)
+    (array([False]), array([[103.12, 103.12]]))
 
     Four episodes of ten sheep to the end (at most 500 steps): all reach the goal.
 
@@ -183,32 +234,60 @@ class HeuristicDog:
         shown = [f"{k}={v!r}" for k, v in vars(self).items() if v is not None]
         return f"HeuristicDog({', '.join(shown)})"
 
-    def command(self, state: HerdingState) -> DogCommand:
-        """The heuristic's move for every episode of ``state`` (a :class:`dogsim.env.HerdingState`)."""
-        config = state.config
-        r_a = config.flock.r_a
-        speed = config.dog_speed if self.speed is None else float(self.speed)
+    def move(
+        self, sheep: FlockArray, dog: EpisodeVectors, goal: EpisodeVectors, *, r_a: float, dog_speed: float
+    ) -> DogCommand:
+        """The heuristic's move in every episode, from positions.
+
+        Parameters
+        ----------
+        sheep : ndarray of shape (n_episodes, n_sheep, 2)
+        dog : ndarray of shape (n_episodes, 2)
+        goal : ndarray of shape (n_episodes, 2) or (2,)
+        r_a : float
+            The sheep's interaction distance (sets f_N, the target points and the stop distance).
+        dog_speed : float
+            The speed used when this dog's ``speed`` is None.
+
+        Returns
+        -------
+        DogCommand
+            With the phase (``collecting``) and the target point of every episode.
+        """
+        speed = float(dog_speed) if self.speed is None else float(self.speed)
         driving = speed if self.driving_speed is None else float(self.driving_speed)
         stop = 3.0 * r_a if self.stop_distance is None else float(self.stop_distance)
 
-        target, collecting = heuristic_targets(
-            state.furthest, state.furthest_distance, state.centre, state.goal, state.n_sheep, r_a
-        )
-        offset = target - state.dog
+        centre = centre_of_mass(sheep)
+        index, furthest_distance = furthest_sheep(sheep, centre)
+        furthest = sheep[np.arange(sheep.shape[0]), index]
+        target, collecting = heuristic_targets(furthest, furthest_distance, centre, goal, sheep.shape[1], r_a)
+        offset = target - dog
         distance = np.sqrt(np.einsum("bk,bk->b", offset, offset))
         direction = unit_vectors(offset, distance)
         step = np.minimum(np.where(collecting, speed, driving), distance)
-        step = np.where(state.nearest_sheep_distance < stop, 0.0, step)
+        step = np.where(nearest_sheep_distance(sheep, dog) < stop, 0.0, step)
         return DogCommand(direction * step[:, None], direction, collecting, target)
+
+    def command(self, state: HerdView) -> DogCommand:
+        """The heuristic's move for every episode of ``state`` (a :class:`dogsim.env.HerdingState`).
+
+        :meth:`move` on the state's sheep, dog and goal, with its configuration's ``r_a`` and
+        ``dog_speed``.
+        """
+        config = state.config
+        return self.move(state.sheep, state.dog, state.goal, r_a=config.flock.r_a, dog_speed=config.dog_speed)
 
     __call__ = command
 
 
 __all__ = [
     "DogCommand",
+    "HerdView",
     "HeuristicDog",
     "collecting_threshold",
     "furthest_sheep",
     "heuristic_targets",
     "is_collecting",
+    "nearest_sheep_distance",
 ]

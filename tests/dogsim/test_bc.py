@@ -10,7 +10,8 @@ from dogsim.cli import main
 from dogsim.demos import collect_demonstrations
 from dogsim.env import HerdingConfig, HerdingSimulation
 from dogsim.evaluate import evaluate
-from dogsim.runner import load_policy, run
+from dogsim.policies import load_policy
+from dogsim.runner import run
 
 #: a small task that a few demonstrations can teach: 6 sheep, the goal about 75 m from the flock
 TASK = HerdingConfig(goal=(60.0, 60.0), max_steps=300)
@@ -118,10 +119,10 @@ def test_save_and_load_give_identical_actions(policy, demos, tmp_path):
     path = policy.save(tmp_path / "policy.joblib")
     loaded = BCPolicy.load(path)
     np.testing.assert_array_equal(loaded.predict_proba(demos.observations), policy.predict_proba(demos.observations))
-    via_runner = load_policy(str(path))
-    assert isinstance(via_runner, BCPolicy)
+    via_policies = load_policy(str(path))
+    assert isinstance(via_policies, BCPolicy)
     a = run(policy, 6, n_episodes=3, seed=9, max_steps=40, record=True)
-    b = run(str(path), 6, n_episodes=3, seed=9, max_steps=40, record=True)
+    b = run(via_policies, 6, n_episodes=3, seed=9, max_steps=40, record=True)
     np.testing.assert_array_equal(a.recording.dog, b.recording.dog)
 
 

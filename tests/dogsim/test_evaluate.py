@@ -1,17 +1,13 @@
-"""Evaluation: the Wilson interval, the summary of a batch of episodes, and the pictures."""
+"""Evaluation: the Wilson interval and the summary of a batch of episodes."""
 
 import json
 import math
-
-import matplotlib
-
-matplotlib.use("Agg")
 
 import numpy as np
 import pytest
 
 from dogsim.env import HerdingConfig
-from dogsim.evaluate import EvaluationResult, evaluate, plot_episode, wilson_interval
+from dogsim.evaluate import EvaluationResult, evaluate, wilson_interval
 from dogsim.runner import run
 
 
@@ -83,13 +79,3 @@ def test_median_steps_is_nan_without_success_and_null_in_json():
     assert math.isnan(result.median_steps)
     assert result.to_dict()["median_steps"] is None
     assert result.ci95[0] == 0.0
-
-
-def test_plot_episode_draws_every_layer():
-    result = run("heuristic", 10, n_episodes=2, seed=0, max_steps=40, record=True)
-    ax = plot_episode(result.recording, 1, result.config, title="episode 1")
-    labels = {text.get_text() for text in ax.get_legend().get_texts()}
-    assert {"goal", "dog collecting", "dog driving", "sheep at end"} <= labels
-    assert ax.get_title() == "episode 1"
-    with pytest.raises(ValueError, match=r"episode must be an integer in \[0, 2\), got 2"):
-        plot_episode(result.recording, 2)

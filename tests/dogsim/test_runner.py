@@ -1,13 +1,12 @@
 """The batched runner: reproducibility whatever the batch, frozen finished episodes, the controller
 and observation-policy protocols, recording and DAgger-style labelling."""
 
-import joblib
 import numpy as np
 import pytest
 
 from dogsim.env import ACTION_VECTORS, HerdingConfig, HerdingState, observe, snap_to_action
 from dogsim.flock import FlockParams
-from dogsim.runner import PolicyController, as_controller, load_policy, run
+from dogsim.runner import PolicyController, as_controller, run
 from dogsim.shepherd import DogCommand, HeuristicDog
 
 
@@ -123,27 +122,19 @@ def test_controllers_may_return_bare_displacements():
     np.testing.assert_allclose(result.recording.dog[-1] - result.recording.dog[0], [[3.0, 0.0], [3.0, 0.0]])
 
 
-def test_adapters_and_policy_loading(tmp_path):
-    assert isinstance(load_policy("heuristic"), HeuristicDog)
+def test_adapters():
     heuristic = HeuristicDog()
     assert as_controller(heuristic) is heuristic
+    assert isinstance(as_controller("heuristic"), HeuristicDog)
     assert isinstance(as_controller(ConstantPolicy(1)), PolicyController)
-    path = tmp_path / "policy.joblib"
-    joblib.dump(ConstantPolicy(6), path)
-    loaded = load_policy(str(path))
-    assert isinstance(loaded, ConstantPolicy) and loaded.action == 6
-    result = run(str(path), 4, n_episodes=2, seed=0, max_steps=3, record=True)
+    result = run(ConstantPolicy(6), 4, n_episodes=2, seed=0, max_steps=3, record=True)
     np.testing.assert_allclose(result.recording.dog[1] - result.recording.dog[0], [[0.0, -1.5], [0.0, -1.5]], atol=1e-12)
 
 
-def test_bad_policies_and_arguments_are_refused_by_name(tmp_path):
-    with pytest.raises(ValueError, match=r"unknown policy 'foo': expected 'heuristic' or a path to a saved policy \(\.joblib\)"):
-        load_policy("foo")
-    with pytest.raises(FileNotFoundError, match="no saved policy at"):
-        load_policy(str(tmp_path / "missing.joblib"))
-    joblib.dump({"not": "a policy"}, tmp_path / "dict.joblib")
-    with pytest.raises(ValueError, match="does not hold a policy"):
-        load_policy(str(tmp_path / "dict.joblib"))
+def test_bad_policies_and_arguments_are_refused_by_name():
+    # the runner takes dogs and names, not files: a saved policy is read by dogsim.policies first
+    with pytest.raises(ValueError, match=r"unknown policy 'dog.joblib': expected 'heuristic', .*dogsim.policies.load_policy"):
+        run("dog.joblib", 3, n_episodes=1)
     with pytest.raises(ValueError, match=r"the policy must return actions in 0\.\.7, got 9"):
         run(ConstantPolicy(9), 3, n_episodes=2, seed=0, max_steps=2)
     with pytest.raises(ValueError, match=r"the policy must return 2 actions, shape \(2,\), got shape \(3,\)"):
