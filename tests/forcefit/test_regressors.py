@@ -1,4 +1,5 @@
-"""Tests of forcefit.regressors: scikit-learn contract, exactness, solve_many, errors."""
+"""Tests of forcefit.regressors (the linear estimators and the solver engine): scikit-learn
+contract, exactness, solve_many, errors."""
 
 from __future__ import annotations
 
@@ -13,7 +14,6 @@ from sklearn.exceptions import NotFittedError
 from sklearn.linear_model import ElasticNet, Lasso, LinearRegression, Ridge
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
-from forcefit import regressors
 from forcefit.regressors import (
     ManyFitResult,
     NonNegativeElasticNet,
@@ -21,6 +21,7 @@ from forcefit.regressors import (
     NonNegativeLeastSquares,
     NonNegativeRidge,
     SolverError,
+    engine,
     solve_many,
 )
 
@@ -405,16 +406,16 @@ def test_solve_many_reuses_the_compiled_dpp_problem():
     rng = np.random.default_rng(1)
     est = NonNegativeLeastSquares(method="cvxpy")
     first = solve_many(est, make_blocks(rng, [40, 50, 60]))
-    cached = regressors._block_problem(3, 5)
+    cached = engine._block_problem(3, 5)
     assert cached.problem.is_dpp()
     second = solve_many(est, make_blocks(rng, [70, 20, 33]))
-    assert regressors._block_problem(3, 5) is cached
+    assert engine._block_problem(3, 5) is cached
     assert not np.allclose(first.coef, second.coef)
 
 
 def test_solve_many_beyond_one_problem_goes_in_chunks():
     rng = np.random.default_rng(12)
-    n_blocks = regressors._MAX_BLOCKS_PER_PROBLEM + 3
+    n_blocks = engine._MAX_BLOCKS_PER_PROBLEM + 3
     blocks = [random_problem(rng, n=12, k=3) for _ in range(n_blocks)]
     cvx = solve_many(NonNegativeLeastSquares(method="cvxpy"), blocks)
     exact = solve_many(NonNegativeLeastSquares(), blocks)
@@ -620,7 +621,7 @@ def test_solver_options_do_not_leak_into_later_solves():
 
 def fake_status(monkeypatch, status):
     """Make every CLARABEL solve report ``status`` (after really solving)."""
-    real = regressors.solve_clarabel
+    real = engine.solve_clarabel
 
     def solve(problem, *, accept=("optimal",), **kwargs):
         real(problem, accept=accept, **kwargs)
@@ -628,7 +629,7 @@ def fake_status(monkeypatch, status):
             raise SolverError(f"CLARABEL ended with status {status!r}")
         return status
 
-    monkeypatch.setattr(regressors, "solve_clarabel", solve)
+    monkeypatch.setattr(engine, "solve_clarabel", solve)
 
 
 def test_inaccurate_solve_is_kept_only_when_the_polish_certifies_it(monkeypatch):
@@ -644,7 +645,7 @@ def test_inaccurate_solve_is_kept_only_when_the_polish_certifies_it(monkeypatch)
     np.testing.assert_allclose(est.coef_, exact.coef_, atol=1e-10)
     with pytest.raises(SolverError, match="status 'optimal_inaccurate'"):
         NonNegativeLasso(alpha=0.01, polish=False).fit(X, y)
-    monkeypatch.setattr(regressors, "_polish", lambda f, t, m, c: (c, np.zeros(len(c), bool)))
+    monkeypatch.setattr(engine, "_polish", lambda f, t, m, c: (c, np.zeros(len(c), bool)))
     with pytest.raises(SolverError, match=r"could not certify block\(s\) \[0\]"):
         NonNegativeLasso(alpha=0.01).fit(X, y)
 
@@ -670,7 +671,7 @@ def test_active_set_with_linear_cost_matches_support_enumeration(seed):
     R = np.triu(rng.normal(size=(k, k))) + 0.1 * np.eye(k)
     z = rng.normal(size=k)
     m = rng.uniform(0, 1.0, size=k) * (seed % 2)
-    coef, converged = regressors._active_set(R, z, m)
+    coef, converged = engine._active_set(R, z, m)
     assert converged
     best = np.inf
     for mask in range(2**k):
@@ -701,6 +702,6 @@ def test_solver_error_when_the_exact_path_fails(monkeypatch):
     def stuck(A, b, maxiter):
         return np.zeros(A.shape[1]), 0.0, 3
 
-    monkeypatch.setattr(regressors, "_nnls_kernel", stuck)
+    monkeypatch.setattr(engine, "_nnls_kernel", stuck)
     with pytest.raises(SolverError, match=r"block 0: status 'max_iter'"):
         NonNegativeLeastSquares().fit(X, y)

@@ -1,4 +1,5 @@
-"""Tests of forcefit.regressors.TimeVaryingCoefficients (time-varying non-negative fits)."""
+"""Tests of forcefit.regressors.time_varying: TimeVaryingCoefficients (time-varying non-negative
+fits)."""
 
 from __future__ import annotations
 
@@ -8,12 +9,12 @@ from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
-from forcefit import regressors
 from forcefit.library import harem as harem_library
 from forcefit.regressors import (
     NonNegativeLeastSquares,
     SolverError,
     TimeVaryingCoefficients,
+    time_varying,
 )
 from forcefit.synthetic import DEFAULT_COEFFICIENTS, CoefficientChange, harem
 
@@ -154,15 +155,15 @@ def test_the_fallback_forms_give_the_same_fit(monkeypatch, penalty, form):
     X, y, time, _ = step_problem(seed=5, n_frames=60, change=25, rows_per_frame=8, noise=0.3)
     alpha = 3.0 if penalty == "tv" else 30.0
     fast = TimeVaryingCoefficients(penalty, alpha=alpha).fit(X, y, time=time)
-    monkeypatch.setitem(regressors._FAST_SETTINGS, form, {"max_iter": 1})
+    monkeypatch.setitem(time_varying._FAST_SETTINGS, form, {"max_iter": 1})
     used = []
-    original = regressors._ClarabelTimeProblem._coefficients
+    original = time_varying._ClarabelTimeProblem._coefficients
 
     def spy(self, form, solution):
         used.append(form)
         return original(self, form, solution)
 
-    monkeypatch.setattr(regressors._ClarabelTimeProblem, "_coefficients", spy)
+    monkeypatch.setattr(time_varying._ClarabelTimeProblem, "_coefficients", spy)
     fallback = TimeVaryingCoefficients(penalty, alpha=alpha).fit(X, y, time=time)
     assert used == (["tv"] if penalty == "tv" else ["split"])
     assert fast.solver_status_ == fallback.solver_status_ == "Solved"
