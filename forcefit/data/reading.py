@@ -43,12 +43,17 @@ READING_COLUMNS: tuple[str, ...] = (
     "longest_run",
 )
 
-#: the kinds of gap a reader records: issue -> (what it counts, how the sentence goes)
+#: the kinds of gap a reader records: issue -> (what it counts, what they have, in the singular
+#: and the plural), and what the reader makes of them
 _ISSUES = {
-    "no position": ("rows", "have no x or y value (an empty cell or NaN)"),
-    "no row": ("frames", "have no row in the file"),
+    "no position": ("row", "has no x or y value", "have no x or y value"),
+    "no row": ("frame", "has no row in the file", "have no row in the file"),
 }
 _ACTIONS = {"no position": "read as missing (NaN)", "no row": "filled with NaN"}
+
+
+def _count(n: int, unit: str) -> str:
+    return f"{n} {unit}" if n == 1 else f"{n} {unit}s"
 
 
 class MissingDataWarning(UserWarning):
@@ -164,30 +169,52 @@ def describe_reading(table: pd.DataFrame, most: int = 3) -> str:
         A reading table (``TrajectorySet.reading``, ``ForceModel.reading_``).
     most : int, default 3
         How many (instance, id) pairs to name per file and kind of gap.
+
+    Examples
+    --------
+    >>> note = ReadNote("tracks.csv", "1", "03", "no position", "read as missing (NaN)",
+    ...                 rows=396, frames=396, first_frame=100, last_frame=495, longest_run=396)
+    >>> print(describe_reading(reading_table([note])))  # doctest: +NORMALIZE_WHITESPACE
+    tracks.csv: 396 rows have no x or y value (an empty cell or NaN), read as missing (NaN):
+    instance '1', id '03', 396 rows at frames 100-495 (one run). A fit leaves out every frame
+    that needs a missing position (forcefit.preprocess.fill_gaps interpolates short gaps); the
+    data's reading table lists what reading did.
     """
     parts = []
     for source, of_source in table.groupby("source", sort=False):
         sentences = []
         for issue, group in of_source.groupby("issue", sort=False):
-            unit, says = _ISSUES[str(issue)]
-            where = [
-                f"instance {r.instance!r}, id {r.id!r}: {getattr(r, unit)} "
-                f"(frames {r.first_frame}-{r.last_frame}, longest run {r.longest_run})"
-                for r in group.head(most).itertuples()
-            ]
+            unit, one, many = _ISSUES[str(issue)]
+            total = int(group[f"{unit}s"].sum())
+            where = []
+            for r in group.head(most).itertuples():
+                n = int(getattr(r, f"{unit}s"))
+                span = (
+                    f"frame {r.first_frame}"
+                    if r.first_frame == r.last_frame
+                    else f"frames {r.first_frame}-{r.last_frame}"
+                )
+                run = ""
+                if n > 1:
+                    run = " (one run)" if r.longest_run == n else f" (longest run {r.longest_run})"
+                where.append(
+                    f"instance {r.instance!r}, id {r.id!r}, {_count(n, unit)} at {span}{run}"
+                )
             if len(group) > most:
                 where.append(f"{len(group) - most} more")
+            blank = " (an empty cell or NaN)" if issue == "no position" else ""
             sentences.append(
-                f"{int(group[unit].sum())} {unit} {says}, {group['action'].iloc[0]}: "
-                + "; ".join(where)
+                f"{_count(total, unit)} {one if total == 1 else many}{blank}, "
+                f"{group['action'].iloc[0]}: " + "; ".join(where)
             )
         parts.append(f"{source}: " + ". ".join(sentences) + ".")
     if not parts:
         return ""
     return (
         " ".join(parts)
-        + " A fit leaves out every frame that needs a missing position (fill short gaps with "
-        "forcefit.preprocess.fill_gaps); the data's .reading table lists them."
+        + " A fit leaves out every frame that needs a missing position "
+        "(forcefit.preprocess.fill_gaps interpolates short gaps); the data's reading table lists "
+        "what reading did."
     )
 
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import io
+import pickle
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -11,6 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from forcefit.data import (
+    READING_COLUMNS,
+    MissingDataWarning,
     Trajectories,
     TrajectorySet,
     from_arrays,
@@ -282,6 +286,7 @@ h2,1,03,follower,6.0,5.0
 """
 
 
+@pytest.mark.filterwarnings("ignore::forcefit.data.MissingDataWarning")  # gaps on purpose
 def test_hand_written_csv_is_read_correctly():
     ts = read_csv(io.StringIO(HAND_CSV), fps=30)
     assert ts.instances == ("h1", "h2")
@@ -299,6 +304,7 @@ def test_hand_written_csv_is_read_correctly():
     assert h2.ids == ("03",) and h2.herder is None and h2.n_frames == 2
 
 
+@pytest.mark.filterwarnings("ignore::forcefit.data.MissingDataWarning")  # gaps on purpose
 def test_csv_round_trip_is_exact_with_gaps_ids_and_fps(tmp_path):
     rng = np.random.default_rng(1)
     a = rng.normal(scale=1e3, size=(6, 3, 2)) / 7.0
@@ -362,6 +368,7 @@ def _trajectory_sets(draw):
     return TrajectorySet(instances)
 
 
+@pytest.mark.filterwarnings("ignore::forcefit.data.MissingDataWarning")  # gaps on purpose
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(_trajectory_sets())
 def test_csv_round_trip_property(ts):
@@ -538,6 +545,7 @@ MULTI_EXPORT = (
 )
 
 
+@pytest.mark.filterwarnings("ignore::forcefit.data.MissingDataWarning")  # gaps on purpose
 def test_tracker_multi_export():
     t = read_tracker(io.StringIO(MULTI_EXPORT), herder="stallion")
     assert t.ids == ("stallion", "mare 1") and t.herder_id == "stallion"
@@ -571,6 +579,7 @@ def test_tracker_single_header_layouts(header):
     np.testing.assert_array_equal(t.positions[:, 1, 1], [5.0, 6.0, 7.0])
 
 
+@pytest.mark.filterwarnings("ignore::forcefit.data.MissingDataWarning")  # gaps on purpose
 def test_tracker_plain_xy_columns_are_one_object_and_ids_rename():
     text = "t,x,y,vx\n0,0,0,\n1,1,1,1\n"
     assert read_tracker(io.StringIO(text)).ids == ("0",)
@@ -579,6 +588,7 @@ def test_tracker_plain_xy_columns_are_one_object_and_ids_rename():
     assert multi.ids == ("S", "mare 1") and multi.herder == 0
 
 
+@pytest.mark.filterwarnings("ignore::forcefit.data.MissingDataWarning")  # gaps on purpose
 def test_tracker_rounded_times_give_the_frame_rate_and_missing_rows_become_nan():
     # times printed to 3 decimals (Tracker's "as formatted" export); the row of frame 3 is absent
     times = ["0.000", "0.033", "0.067", "0.133", "0.167"]
@@ -666,3 +676,173 @@ def test_read_idtracker_rejects_a_file_that_is_not_a_pickled_dict(tmp_path):
     bad.write_text("these are not trajectories")
     with pytest.raises(ValueError, match="is not an idtracker.ai trajectories file"):
         read_idtracker(bad)
+
+
+# ------------------------------------------------------------------------------ reading record
+
+
+def _long_csv_with_a_gap(path, n_frames=500, blank=range(100, 496)):
+    """Two agents over ``n_frames`` frames; agent "03" has an empty x cell at ``blank``."""
+    rows = ["instance,frame,id,role,x,y"]
+    for frame in range(n_frames):
+        rows.append(f"1,{frame},S,herder,{frame * 0.01},0")
+        x = "" if frame in blank else f"{frame * 0.01 + 3}"
+        rows.append(f"1,{frame},03,follower,{x},1")
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_a_long_run_of_empty_x_cells_is_reported_and_kept_on_the_data(tmp_path):
+    path = _long_csv_with_a_gap(tmp_path / "tracks.csv")
+    with pytest.warns(
+        MissingDataWarning,
+        match=re.escape(
+            "tracks.csv: 396 rows have no x or y value (an empty cell or NaN), read as missing "
+            "(NaN): instance '1', id '03', 396 rows at frames 100-495 (one run)"
+        ),
+    ):
+        ts = read_csv(path, fps=30)
+    table = ts.reading
+    assert list(table.columns) == list(READING_COLUMNS)
+    assert table.to_dict(orient="records") == [
+        {
+            "source": str(path),
+            "instance": "1",
+            "id": "03",
+            "issue": "no position",
+            "action": "read as missing (NaN)",
+            "rows": 396,
+            "frames": 396,
+            "first_frame": 100,
+            "last_frame": 495,
+            "longest_run": 396,
+        }
+    ]
+    assert ts["1"].reading.equals(table)
+    assert np.isnan(ts["1"].positions[100:496, 1, 0]).all()  # the numbers are as before
+
+
+def test_frames_without_a_row_are_reported_with_the_file_numbering():
+    text = (
+        "instance,frame,id,role,x,y\n"
+        "h,10,S,herder,0,0\nh,10,m,follower,1,1\n"
+        "h,11,S,herder,0,0\n"
+        "h,12,S,herder,0,0\n"
+        "h,13,S,herder,0,0\nh,13,m,follower,1,1\n"
+    )
+    with pytest.warns(
+        MissingDataWarning,
+        match=re.escape(
+            "the CSV: 2 frames have no row in the file, filled with NaN: instance 'h', id 'm', "
+            "2 frames at frames 11-12 (one run)."
+        ),
+    ):
+        ts = read_csv(io.StringIO(text), fps=30)
+    (note,) = ts.reading.itertuples()
+    assert (note.issue, note.rows, note.frames, note.first_frame, note.last_frame) == (
+        "no row",
+        0,
+        2,
+        11,
+        12,
+    )
+
+
+def test_complete_data_carry_an_empty_record_and_do_not_warn():
+    text = "instance,frame,id,role,x,y\n1,0,a,follower,0,0\n1,1,a,follower,1,0\n"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MissingDataWarning)
+        complete = read_csv(io.StringIO(text), fps=30)
+    assert complete.reading.empty and list(complete.reading.columns) == list(READING_COLUMNS)
+    assert _set().reading.empty and _set()[0].reading.empty  # data not read from a file
+
+
+def test_the_record_survives_copies_and_is_not_part_of_equality(tmp_path):
+    path = _long_csv_with_a_gap(tmp_path / "tracks.csv", n_frames=20, blank=range(5, 8))
+    with pytest.warns(MissingDataWarning):
+        ts = read_csv(path, fps=30)
+    traj = ts["1"]
+    copies = [
+        traj.replace(instance="2"),
+        traj.select(agents=["03"]),
+        traj.select(frames=slice(0, 10)),
+        pickle.loads(pickle.dumps(traj)),
+    ]
+    for copy in copies:
+        assert copy.reading.equals(traj.reading)
+    assert traj == traj.replace(reading=())
+    pieces = TrajectorySet([traj, traj.replace(instance="1/1")])
+    assert len(pieces.reading) == 1  # one note, though two pieces carry it
+    with pytest.raises(TypeError, match="reading must hold ReadNote records"):
+        traj.replace(reading=["rows 5-7"])
+
+
+def test_tracker_rows_off_the_grid_and_empty_cells_are_reported():
+    with pytest.warns(
+        MissingDataWarning,
+        match=re.escape(
+            "the Tracker export: 1 row has no x or y value (an empty cell or NaN), read as "
+            "missing (NaN): instance '0', id 'mare 1', 1 row at frame 1."
+        ),
+    ):
+        t = read_tracker(io.StringIO(MULTI_EXPORT), herder="stallion")
+    assert t.reading[["id", "issue", "rows", "frames"]].values.tolist() == [
+        ["mare 1", "no position", 1, 1]
+    ]
+
+
+# ------------------------------------------------------------------------------ files that are not
+
+
+@pytest.fixture
+def png(tmp_path):
+    path = tmp_path / "tracks.png"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x01\x00\x00\x00\x01\x00")
+    return path
+
+
+def test_a_binary_file_given_to_the_csv_reader_is_named(png, tmp_path):
+    with pytest.raises(
+        ValueError,
+        match=re.escape(
+            f"{str(png)!r} is not a long CSV (instance,frame,id,role,x,y): it is not UTF-8 text"
+        ),
+    ):
+        read_csv(png, fps=30)
+    npy = tmp_path / "positions.npy"
+    np.save(npy, np.zeros((3, 2, 2)))
+    with pytest.raises(ValueError, match=r"positions.npy' is not a long CSV \(instance,frame"):
+        TrajectorySet.from_csv(npy, fps=30)
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    with pytest.raises(ValueError, match=r"empty.csv' is not a long CSV .*: it is empty"):
+        read_csv(empty, fps=30)
+    other = tmp_path / "other.csv"
+    other.write_text("a,b\n1,2\n")
+    with pytest.raises(
+        ValueError,
+        match=re.escape(
+            f"{str(other)!r} is not a long CSV (instance,frame,id,role,x,y): missing the columns "
+            "['instance', 'frame', 'id', 'role', 'x', 'y']"
+        ),
+    ):
+        read_csv(other, fps=30)
+
+
+def test_every_error_of_a_reader_names_the_file(png, tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("instance,frame,id,role,x,y\n1,0,a,follower,0,abc\n")
+    with pytest.raises(ValueError, match=r"bad.csv': column 'y' must be numeric; line 2 has 'abc'"):
+        read_csv(bad, fps=30)
+    with pytest.raises(
+        ValueError,
+        match=r"tracks.png' is not a Tracker data export \(a text table with a time column 't'\): "
+        r"it is not UTF-8 text",
+    ):
+        read_tracker(png)
+    with pytest.raises(ValueError, match=r"tracks.png' is not an idtracker.ai trajectories file"):
+        read_idtracker(png)
+    with pytest.raises(ValueError, match=r"bad.csv': found no header row starting with the time"):
+        read_tracker(bad)
+    with pytest.raises(ValueError, match=r"^the idtracker.ai dictionary: no key \['trajectories'\]"):
+        read_idtracker({"frames_per_second": 30})
