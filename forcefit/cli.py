@@ -17,6 +17,7 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,7 +25,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from forcefit.data import TrajectorySet, read_csv
+from forcefit.data import MissingDataWarning, TrajectorySet, read_csv
+from forcefit.data.reading import describe_reading
 from forcefit.library import PRESETS, ForceLibrary
 from forcefit.metrics import mean_directional_error
 from forcefit.model import ForceModel
@@ -120,12 +122,16 @@ def _fit_summary(model: ForceModel, data: TrajectorySet, seconds: float) -> dict
         "seconds": seconds,
         "score": model.score(data),
         "coefficients": table.drop(columns=["identified"]).to_dict(orient="records"),
+        "reading": model.reading_.to_dict(orient="records"),
     }
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
     _resolve_model_options(args, None)
-    data = load_data(args.data, fps=args.fps, lowpass=args.lowpass)
+    with warnings.catch_warnings():
+        # what reading left out is part of the fit's output below (model.reading_)
+        warnings.simplefilter("ignore", MissingDataWarning)
+        data = load_data(args.data, fps=args.fps, lowpass=args.lowpass)
     target = args.target
     model = ForceModel(
         library=make_library(args.library, args.width),
@@ -155,6 +161,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
         print(model)
         print(f"score ({'velocity R²' if target == 'velocity' else '1 - directional error'}): "
               f"{model.score(data):.4f}; {len(model.groups_)} fit(s) in {seconds:.3f} s")
+        if not model.reading_.empty:
+            print(f"\nreading: {describe_reading(model.reading_)}")
+            print(model.reading_.drop(columns="source").to_string(index=False))
         if args.output:
             print(f"coefficients written to {args.output}")
     return 0

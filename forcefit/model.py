@@ -200,9 +200,8 @@ class ForceModel(BaseEstimator):
         observed heading and the predicted force, ``mean_r u_r . unit(F_r c)`` with ``c >= 0``
         and the reference fixed at 1 (L-BFGS-B from the linear solution). The linear fit is
         biased when headings are noisy; the cosine loss is consistent for noise symmetric about
-        the force's direction. On dogsim's sheep (truth c/h, rho_a/h, rho_s/h = 2.1, 4, 2) the
-        linear fit gives about 1.2, 2.4, 0.9 and the cosine fit 2.1, 4.0, 2.0. Only the plain
-        non-negative least squares regressor is refined.
+        the force's direction (the ``sheep_recovery`` study compares the two on dogsim's sheep).
+        Only the plain non-negative least squares regressor is refined.
 
     Attributes
     ----------
@@ -217,6 +216,12 @@ class ForceModel(BaseEstimator):
     activity_ : DataFrame
         For each fit and term: the fraction of rows in which the term is non-zero
         (``active_fraction``) and the root-mean-square of its column (``rms``).
+    reading_ : DataFrame
+        What reading the data from their files did (:attr:`forcefit.data.TrajectorySet.reading`):
+        the rows without a position and the frames without a row, per instance and agent, that
+        the readers made missing observations and the fit therefore left out. Empty for data
+        that were complete, and for a model fitted with :meth:`fit_design` or loaded with
+        :meth:`from_coefficients` (a design matrix or a table carries no such record).
 
     Examples
     --------
@@ -311,7 +316,10 @@ class ForceModel(BaseEstimator):
         y : None
             Ignored: the targets come from the trajectories themselves.
         """
-        return self.fit_design(self.design(X))
+        data = as_trajectory_set(X)
+        self.fit_design(self.design(data))
+        self.reading_ = data.reading
+        return self
 
     def fit_design(self, design: DesignMatrix, sample_weight: np.ndarray | None = None) -> ForceModel:
         """Fit the coefficients to a design matrix built by :meth:`design`.
@@ -410,6 +418,7 @@ class ForceModel(BaseEstimator):
         self.n_rows_ = np.array([len(r) for r in rows])
         self.status_ = status
         self.activity_ = self._activity(design, keys, rows)
+        self.reading_ = TrajectorySet([]).reading
         return self
 
     @classmethod
@@ -475,6 +484,7 @@ class ForceModel(BaseEstimator):
         model.activity_ = pd.DataFrame(
             columns=["instance", "individual", "term", "active_fraction", "rms"]
         )
+        model.reading_ = TrajectorySet([]).reading
         return model
 
     def _activity(self, design: DesignMatrix, keys: list[tuple[str, str]], rows: list[np.ndarray]) -> pd.DataFrame:

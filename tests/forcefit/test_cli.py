@@ -109,3 +109,40 @@ def test_evaluate_uses_the_recorded_library_and_refuses_a_contradiction(harem_cs
     assert json.loads(capsys.readouterr().out)["rmse_mean"] == recorded["rmse_mean"]
     assert main(["evaluate", str(path), "--coefficients", str(out), "--width", "0"]) == 2
     assert "fitted with --width 1.0, not 0.0" in capsys.readouterr().err
+
+
+def _with_empty_x(path, out, n=396):
+    """The CSV at ``path`` with ``n`` consecutive empty x cells of the first mare of instance 0."""
+    table = pd.read_csv(path, dtype=str, keep_default_na=False)
+    rows = table.index[(table["instance"] == "0") & (table["id"] == "mare1")][20 : 20 + n]
+    table.loc[rows, "x"] = ""
+    table.to_csv(out, index=False)
+    return out
+
+
+def test_fit_prints_what_reading_left_out(harem_csv, tmp_path, capsys):
+    path, _ = harem_csv
+    gappy = _with_empty_x(path, tmp_path / "gappy.csv", n=100)
+    assert main(["fit", str(gappy), "--grouping", "shared"]) == 0
+    out = capsys.readouterr().out
+    assert (
+        f"reading: {gappy}: 100 rows have no x or y value (an empty cell or NaN), read as missing "
+        "(NaN): instance '0', id 'mare1', 100 rows at frames 20-119 (one run)." in out
+    )
+    assert main(["fit", str(gappy), "--grouping", "shared", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert [(r["id"], r["issue"], r["rows"], r["frames"]) for r in summary["reading"]] == [
+        ("mare1", "no position", 100, 100)
+    ]
+    assert main(["fit", str(path), "--grouping", "shared", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["reading"] == []
+
+
+def test_a_binary_file_is_refused_with_its_name(tmp_path, capsys):
+    image = tmp_path / "tracks.png"
+    image.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR")
+    assert main(["fit", str(image)]) == 2
+    assert (
+        f"forcefit fit: error: {str(image)!r} is not a long CSV (instance,frame,id,role,x,y): it "
+        "is not UTF-8 text" in capsys.readouterr().err
+    )

@@ -137,3 +137,24 @@ def test_terms_that_never_act_in_a_fit_are_flagged():
     assert isinstance(table, pd.DataFrame)
     assert (table.loc[~table["identified"], "value"] == 0).all()
     assert np.isfinite(table["value"]).all()
+
+
+def test_the_fitted_model_keeps_what_reading_left_out(tmp_path):
+    from forcefit.data import MissingDataWarning, read_csv
+
+    data, _ = synthetic_harem(n_instances=2, seed=1, durations=[6.0, 6.0], resting_probability=0.0)
+    path = tmp_path / "harem.csv"
+    data.to_csv(path)
+    complete = ForceModel(grouping="shared").fit(read_csv(path))
+    assert complete.reading_.empty
+    table = pd.read_csv(path, dtype=str, keep_default_na=False)
+    rows = table.index[(table["instance"] == "1") & (table["id"] == "mare2")][10:60]
+    table.loc[rows, "x"] = ""
+    table.to_csv(path, index=False)
+    with pytest.warns(MissingDataWarning, match="50 rows have no x or y value"):
+        gappy = read_csv(path)
+    model = ForceModel(grouping="shared").fit(gappy)
+    pd.testing.assert_frame_equal(model.reading_, gappy.reading)
+    assert model.reading_[["instance", "id", "rows"]].values.tolist() == [["1", "mare2", 50]]
+    assert ForceModel(grouping="shared").fit_design(model.design(gappy)).reading_.empty
+    assert ForceModel.from_coefficients(model.coefficients_).reading_.empty
