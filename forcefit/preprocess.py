@@ -27,6 +27,7 @@ from scipy.signal import butter, filtfilt
 
 from forcefit._typing import BoolArray, FloatArray
 from forcefit.data import Trajectories, TrajectorySet
+from forcefit.data._checks import as_number
 
 __all__ = [
     "DEFAULT_CUTOFF_HZ",
@@ -59,12 +60,7 @@ def _check_trajectories(traj: Any, what: str = "traj") -> Trajectories:
 
 
 def _number(value: Any, what: str) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{what} must be a number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be a number, got {value!r}") from None
+    number = as_number(value, what)
     if not math.isfinite(number):
         raise ValueError(f"{what} must be finite, got {value!r}")
     return number
