@@ -237,8 +237,8 @@ def harem(
         Width (BL) of the smooth edge of every zone (:func:`forcefit.terms.zone_gate`). With
         hard edges (0) simulated mares chatter on a zone's edge at the frame rate (in and out of
         the stallion's 9 BL every few frames); the Butterworth smoothing then smears those
-        jumps and biases the fit (herder repulsion 15 % low, inertia high, with the defaults).
-        Real animals respond gradually, so the default is a 1 BL edge.
+        jumps and biases the fit (the tutorial "Your own tracks", section "Soft zone edges",
+        measures it). Real animals respond gradually, so the default is a 1 BL edge.
 
     Returns
     -------
