@@ -285,32 +285,6 @@ def truth(params: Any = None) -> dict[str, float]:
 
 
 # -- one cell -------------------------------------------------------------------------------------
-def dog_of_the_step(episodes: Any) -> Any:
-    """The trajectories with the dog of frame t replaced by the dog of frame t + 1.
-
-    The simulator moves the dog first and the sheep respond to its new position; after this
-    shift, frame t pairs every sheep with the dog it responded to on its step t -> t + 1. The
-    last frame keeps its dog (it gives no fitted row).
-
-    Parameters
-    ----------
-    episodes : forcefit.data.TrajectorySet
-        With the dog as herder.
-
-    Returns
-    -------
-    forcefit.data.TrajectorySet
-    """
-    from forcefit.data import TrajectorySet
-
-    shifted = []
-    for traj in episodes:
-        positions = np.array(traj.positions, dtype=float)
-        positions[:-1, traj.herder] = positions[1:, traj.herder]
-        shifted.append(traj.replace(positions=positions))
-    return TrajectorySet(shifted)
-
-
 def mean_cosine(design: Any, coef: np.ndarray) -> tuple[float, float]:
     """The heading fit's objective at ``coef``, and the smallest predicted force over the rows.
 
@@ -460,7 +434,8 @@ def recovery_cell(spec: dict[str, Any], cache: str) -> dict[str, Any]:
     model, fits["heading"] = _fit(recorded, "cosine", params)
     activity["recorded"] = _activity(model)
     _, fits["perpendicular"] = _fit(recorded, "perpendicular", params)
-    shifted = _design(dog_of_the_step(episodes), params)
+    # the dog of frame t + 1, the position the sheep's step t -> t + 1 responded to
+    shifted = _design(recording_to_trajectories(result.recording, result.episode_ids, pairing="response"), params)
     model, fits["heading_dog_of_step"] = _fit(shifted, "cosine", params)
     activity["dog_of_step"] = _activity(model)
     record = {
@@ -1266,7 +1241,6 @@ __all__ = [
     "cells_table",
     "command",
     "convergence_table",
-    "dog_of_the_step",
     "estimate_table",
     "main",
     "mean_cosine",

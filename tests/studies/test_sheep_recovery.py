@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from studies import sheep_recovery
-from studies.sheep_recovery import SheepRecoveryConfig, dog_of_the_step, truth
+from studies.sheep_recovery import SheepRecoveryConfig, truth
 
 TRUTH = {"c/h": 2.1, "rho_a/h": 4.0, "rho_s/h": 2.0}
 
@@ -112,16 +112,6 @@ def test_a_doctored_cache_file_is_read_back(first, tmp_path):
     cells = sheep_recovery.run(tiny(out)).tables["cells"]
     doctored = cells[(cells["fit"] == "heading") & (cells["replicate"] == 0)]
     assert (doctored["ratio"] == 7.0).all()
-
-
-def test_dog_of_the_step_shifts_the_dog_by_one_frame():
-    from forcefit.data import Trajectories, TrajectorySet
-
-    positions = np.arange(4 * 2 * 2, dtype=float).reshape(4, 2, 2)
-    shifted = dog_of_the_step(TrajectorySet([Trajectories(positions, fps=1, ids=["dog", "s"], herder="dog")]))[0]
-    assert np.array_equal(shifted.positions[:3, 0], positions[1:, 0])
-    assert np.array_equal(shifted.positions[3, 0], positions[3, 0])
-    assert np.array_equal(shifted.positions[:, 1], positions[:, 1])
 
 
 def test_refine_from_is_forcefits_cosine_refinement():
