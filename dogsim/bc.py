@@ -12,16 +12,9 @@ the dog in an environment with ``n_sheep`` sheep, the heuristic labels the state
 visits (:func:`dogsim.demos.label_states`), the labelled states are added to the data, and the
 policy is refitted, for a number of rounds.
 
-What it reaches (``python -m studies.bc_learning_curve``: 125 demonstrations with 25 sheep,
-three training seeds, the same 125 evaluation episodes of seed 1000 for every dog; the
-heuristic 0.840 on them). Plain cloning with the thesis's encoding, 80 epochs: 0.840 / 0.728 /
-0.728; the absolute coordinates are slow to learn (40 epochs gave 0.68 and 0.62 on development
-episodes of seed 100, see :class:`BCPolicy`) and the clone has
-nothing to recover with once it stands where the demonstrations never went. Four DAgger rounds
-of 40 learner episodes, 5 epochs each: 0.920 / 0.944 / 0.912, better than the heuristic itself.
-The relative encoding (:mod:`dogsim.encodings`), 20 epochs: 0.896 / 0.936 / 0.952 without
-DAgger, 0.920 / 0.936 / 0.952 with it; ``python -m studies.bc_generalisation`` tests them on 5
-to 150 sheep.
+How well the clones herd, against the number of demonstrations and on other flock sizes, is
+measured by ``python -m studies.bc_learning_curve`` and ``python -m studies.bc_generalisation``
+(``docs/studies/bc_learning_curve.md`` and ``docs/studies/bc_generalisation.md``).
 
 >>> from dogsim.demos import collect_demonstrations
 >>> demos = collect_demonstrations(n_sheep=10, n_episodes=3, seed=0, max_steps=60)
@@ -78,13 +71,10 @@ _BLAS_PRIMED = False
 def _prime_blas() -> None:
     """One 512 x 512 matrix product, once per process, before the network's many small ones.
 
-    Measured here (OpenBLAS of numpy 2, one BLAS thread, 48,000 x 10 samples, the thesis's
-    network, float32): an epoch of :class:`~sklearn.neural_network.MLPClassifier` takes 2.27 s
-    when its minibatch products are the process's first matrix products, and 1.09 s once one
-    product of 512 x 512 or more has run (it costs 11 ms); 256 x 256 is not enough, and with two
-    BLAS threads both take about 1.0 s. The single-threaded library apparently settles its
-    working buffers on the first product large enough to need them; the small products of a
-    network trained from a cold start never are.
+    Single-threaded OpenBLAS trains the network far more slowly when its minibatch products are
+    the process's first matrix products; one product of this size first avoids that (it
+    apparently settles the library's working buffers, which the small products never do). The
+    measurements are on the performance study's page (``docs/studies/performance.md``).
     """
     global _BLAS_PRIMED
     if not _BLAS_PRIMED:
@@ -136,14 +126,9 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
     learning_rate_init : float, default 1e-3
     max_iter : int or None, default None
         Epochs (passes over the data); None: :data:`DEFAULT_EPOCHS` of the encoding, 80 for
-        ``"thesis"`` and 20 for ``"relative"``. Measured (125 demonstrations with 25 sheep of
-        seed 0, success on development episodes of seed 100 that no study uses; heuristic 0.83
-        at 25 sheep on 125 of them): the thesis encoding at 25 sheep, 20 epochs 0.50 (60
-        episodes), 40 epochs 0.68 (seed 1: 0.62), 60 epochs 0.74, 80 epochs 0.80 (125 episodes);
-        its absolute coordinates are slow to learn. The relative encoding at 5 / 25 / 50 / 100 /
-        150 sheep (60 episodes): 20 epochs 0.98 / 0.92 / 0.93 / 1.00 / 1.00, 40 epochs 1.00 /
-        0.90 / 0.93 / 0.98 / 1.00: nothing more to gain after 20. An epoch on 125 demonstrations
-        (about 47,000 states) takes 1.1 s with one BLAS thread.
+        ``"thesis"`` and 20 for ``"relative"`` (the thesis's absolute coordinates are slower to
+        learn; the success rates that chose these numbers are in
+        ``docs/studies/bc_learning_curve.md``).
     early_stopping : bool, default False
         Hold out ``validation_fraction`` of the *episodes* (not of the correlated samples), stop
         when their accuracy has not improved by ``tol`` for ``n_iter_no_change`` epochs, and keep
@@ -155,7 +140,7 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         A further :meth:`fit` continues from the current scaler and weights (``max_iter`` more
         epochs) instead of starting afresh.
     dtype : {"float32", "float64"}, default "float32"
-        Precision of the network; float32 trains about twice as fast.
+        Precision of the network; float32 trains faster.
     random_state : int or None, default None
         Seeds the initial weights, the order of the samples and the validation split.
     verbose : bool, default False

@@ -12,18 +12,15 @@ recorded with (:class:`SnappedExpert`: that direction, at the dog's speed, every
 thesis's expert did in its gym environment of eight actions: a (state, action) pair is then a
 state and what was done in it, and the demonstrated states are those a dog with the eight
 actions reaches. ``discrete=False`` lets the heuristic move its own way instead (any direction,
-shorter last steps, standing still under its stop rule) and snaps only the labels. Measured
-(plain BC with the thesis encoding, 40 epochs on 125 demonstrations with 25 sheep, success on
-development episodes of seed 100 at 25 sheep): 0.00 with continuous demonstrations (also with sklearn's own ``fit`` outside
-:class:`~dogsim.bc.BCPolicy`), 0.68 with snapped ones. The clone of a continuous expert always moves and soon stands where the expert never
-stood (it walks into the flock where the expert would have waited), and the absolute encoding
-gives it nothing to recover with; as the demonstrator, the snapped heuristic herds as well as
-the continuous one (0.87 on 60 of those episodes; the continuous one 0.83 on 125).
+shorter last steps, standing still under its stop rule) and snaps only the labels. A clone of
+that continuous expert always moves and soon stands where the expert never stood (it walks into
+the flock where the expert would have waited), and the absolute encoding gives it nothing to
+recover with; as the demonstrator, the snapped heuristic herds as well as the continuous one
+(the measurements are in ``docs/studies/bc_learning_curve.md``).
 
 Steps where the expert would stand still. Strömbom's dog stops while a sheep is closer than
-``3 r_a`` to it (about 5 % of the continuous heuristic's states with 25 sheep); its desired
-direction still exists, and the snapped expert moves along it, which brings it close to the
-flock more often (about 17 % of its states). Every sample carries the flag ``stopped``
+``3 r_a`` to it; its desired direction still exists, and the snapped expert moves along it,
+which brings it close to the flock more often. Every sample carries the flag ``stopped``
 (the stop rule holds there), and ``stopped="skip"`` leaves those states out
 (``python -m studies.bc_learning_curve`` compares the two; :meth:`Demonstrations.select` makes
 either choice afterwards).

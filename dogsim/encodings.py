@@ -38,16 +38,8 @@ episode. Two are registered in :data:`ENCODINGS`:
       25), and with the goal fixed, an unsaturated ``goal - dog`` is the dog's absolute position
       in disguise, which lets the network memorise places.
 
-    Measured while designing it (plain BC, 40 epochs, 125 demonstrations with 25 sheep of seed 0
-    by the heuristic moving its own continuous way, ``discrete=False`` in
-    :func:`dogsim.demos.collect_demonstrations`; success on development episodes of seed 100,
-    never used by the studies, at 5 / 25 / 100 sheep): linear ``v / L`` for the three vectors
-    with ``|centre - goal| / L``, 0.08 / 0.06 / 0.54 (125 episodes); without the goal's vector
-    and distance, 0.43 / 0.48 / 0.85 (60 episodes); this saturated form, 1.00 / 0.78 / 0.97 (60
-    episodes); the heuristic 0.99 / 0.83 / 0.90. With the default demonstrations (the expert
-    snapped to the eight actions) and 20 epochs, this form reaches 0.98 / 0.92 / 0.93 / 1.00 /
-    1.00 at 5 / 25 / 50 / 100 / 150 sheep (60 episodes; the heuristic 1.00 / 0.83 / 0.87 /
-    0.97 / 0.95).
+    The alternatives tried while designing it, and how each herded, are in
+    ``docs/studies/bc_generalisation.md``.
 
 Any other encoding is a callable ``f(state) -> ndarray of shape (n_episodes, n_features)``; a
 policy that defines ``observe(state)`` gets its own encoding from :func:`dogsim.runner.run`.

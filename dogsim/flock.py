@@ -30,9 +30,8 @@ sheep to the local centre of its n nearest neighbours instead (Strömbom's n).
 
 A consequence of this reading worth knowing: only the sheep within r_s of the dog respond to
 it, and the others stand, so a driven flock is pushed into its own undisturbed part and packs
-far closer than r_a. Under the heuristic dog, after 300 steps, a sheep has about 4 others within
-r_a in flocks of 100 and about 60 in flocks of 1000 (``python -m studies.performance sim``
-reports the pair counts).
+far closer than r_a (``python -m studies.performance sim`` reports how many neighbours within
+r_a a sheep has).
 """
 
 from __future__ import annotations
