@@ -1,10 +1,14 @@
 """Typed force terms: each one a named, parametrised feature of the scene around every agent.
 
-A :class:`ForceTerm` maps a :class:`Scene` (the followers' positions and previous velocities at a
-batch of moments, and the herder's position if there is one) to one 2-vector per agent per moment,
-an array of shape (n_batch, n_agents, 2). A force model is a non-negative combination of such
+A :class:`ForceTerm` maps the scene (the followers' positions and previous velocities at a batch
+of moments, and the herder's position if there is one) to one 2-vector per agent per moment, an
+array of shape (n_batch, n_agents, 2). A force model is a non-negative combination of such
 features (thesis eq. 4.5). All built-in features are normalised as in the thesis: unit vectors, or
 means of unit vectors, and exactly zero where their zone is empty.
+
+Each term states its formula once, in :meth:`ForceTerm.forces`, on the geometry interface of
+:mod:`forcefit.geometry`. The same formula builds design matrices and rollouts with numpy and,
+with casadi expressions, the radius fit and trajectory matching of :mod:`forcefit.nonlinear`.
 
 The built-ins and their defaults, in body lengths (thesis section 4.3, and Strömbom et al. 2014
 for the sheep):
@@ -27,185 +31,52 @@ term                          default name            feature
 :class:`DogRepulsion`         ``dog_repulsion``       unit(x_i - S) within r_s (eq. 2.3)
 ============================  ======================  ==========================================
 
+Walls of an arena are terms too (:mod:`forcefit.arena`).
+
 Zones are half-open: a neighbour at distance d is in the zone [inner, outer) when
 ``inner <= d < outer``. The herder is never a neighbour: neighbour terms and the centre of mass
 see the followers only.
 
-A new species' term is a subclass that implements :meth:`ForceTerm.compute`, or a plain function
-of the scene turned into a term class by :func:`force_term`::
+A new species' term is a plain function of the geometry ``g`` and its parameters, turned into a
+term class by :func:`force_term`; its radius parameters are fitted by
+:func:`forcefit.nonlinear.fit_radii` like the built-ins'::
 
-    import numpy as np
-    from forcefit.terms import force_term, unit_vectors
+    from forcefit.terms import force_term
 
     @force_term(radius_params=("distance",))
-    def wall(scene, centre=(0.0, 0.0), arena_radius=20.0, distance=3.0):
-        '''Push away from the wall of a circular arena when closer than ``distance`` to it.'''
-        offset = scene.positions - np.asarray(centre)
-        r = np.linalg.norm(offset, axis=-1, keepdims=True)
-        near = (arena_radius - r) < distance
-        return np.where(near, -unit_vectors(offset), 0.0)
+    def wall(g, arena_radius=20.0, distance=3.0, width=1.0):
+        '''Push towards the centre of a circular arena when closer than ``distance`` to its wall.'''
+        to_wall = arena_radius - g.norm(g.positions)
+        return -g.unit(g.positions, scale=g.gate(to_wall, distance, width))
 
     term = wall(arena_radius=25.0)        # a ForceTerm named "wall"
+
+A subclass implements :meth:`ForceTerm.forces` the same way, or, for a feature that only numpy
+can compute, :meth:`ForceTerm.compute` on the :class:`~forcefit.geometry.Scene` (such a term has
+no symbolic form: the radius fit holds its radii, trajectory matching cannot roll it).
 """
 
 from __future__ import annotations
 
-import abc
 import inspect
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from types import SimpleNamespace
 from typing import Any, ClassVar
 
 import numpy as np
 
-from forcefit._typing import AgentMask, AgentVectors, BatchVectors, FloatArray
-from forcefit.neighbours import Method, Pairs, find_pairs, nearest_neighbours, unit_vectors
-
-
-class Scene:
-    """Followers, and optionally a herder, at a batch of moments: what every force term sees.
-
-    The batch axis holds frames of one recording (forcefit) or episodes of a simulation
-    (dogsim); the terms treat its rows as independent scenes.
-
-    Parameters
-    ----------
-    positions : ndarray of shape (n_batch, n_agents, 2)
-        Followers' positions. A non-finite position marks an agent as absent at that moment: it
-        is nobody's neighbour, does not count in the centre of mass, and its own features are NaN.
-    previous_velocity : ndarray of shape (n_batch, n_agents, 2), optional
-        Each follower's velocity over the step that led to ``positions`` (``x(t) - x(t-1)``, in any
-        time unit: features use only its direction). Needed by :class:`Inertia` and
-        :class:`Synchronisation`.
-    herder : ndarray of shape (n_batch, 2), optional
-        The herder's position (a stallion, a dog). Needed by :class:`HerderRepulsion`.
-    moving : ndarray of bool, shape (n_batch, n_agents), optional
-        Which followers count as moving (for :class:`Synchronisation`). Defaults to a non-zero
-        ``previous_velocity``.
-    neighbour_method : {"auto", "dense", "tree"}
-        Strategy of the neighbour search (:func:`forcefit.neighbours.find_pairs`).
-
-    Examples
-    --------
-    One moment, three followers on the x axis (the third far from the others): a term maps the
-    scene to one vector per follower.
-
-    >>> import numpy as np
-    >>> from forcefit.terms import CentreAttraction, NeighbourRepulsion, Scene
-    >>> scene = Scene(np.array([[[0.0, 0.0], [1.0, 0.0], [10.0, 0.0]]]))
-    >>> NeighbourRepulsion(radius=4.0)(scene)[0]
-    array([[-1.,  0.],
-           [ 1.,  0.],
-           [ 0.,  0.]])
-    >>> CentreAttraction()(scene)[0]
-    array([[ 1.,  0.],
-           [ 1.,  0.],
-           [-1.,  0.]])
-    """
-
-    __slots__ = ("positions", "previous_velocity", "herder", "_moving", "neighbour_method", "_cache")
-
-    def __init__(
-        self,
-        positions: AgentVectors,
-        previous_velocity: AgentVectors | None = None,
-        herder: BatchVectors | None = None,
-        moving: AgentMask | None = None,
-        *,
-        neighbour_method: Method = "auto",
-    ) -> None:
-        positions = np.asarray(positions, dtype=float)
-        if positions.ndim != 3 or positions.shape[-1] != 2:
-            raise ValueError(
-                f"positions must have shape (n_batch, n_agents, 2), got {positions.shape}"
-            )
-        if np.isinf(positions).any():
-            raise ValueError("positions must not contain inf (use NaN for a missing agent)")
-        n_batch, n_agents, _ = positions.shape
-        if previous_velocity is not None:
-            previous_velocity = np.asarray(previous_velocity, dtype=float)
-            if previous_velocity.shape != positions.shape:
-                raise ValueError(
-                    "previous_velocity must have the shape of positions "
-                    f"{positions.shape}, got {previous_velocity.shape}"
-                )
-        if herder is not None:
-            herder = np.asarray(herder, dtype=float)
-            if herder.shape != (n_batch, 2):
-                raise ValueError(f"herder must have shape ({n_batch}, 2), got {herder.shape}")
-            if np.isinf(herder).any():
-                raise ValueError("herder positions must not contain inf")
-        if moving is not None:
-            moving = np.asarray(moving, dtype=bool)
-            if moving.shape != (n_batch, n_agents):
-                raise ValueError(f"moving must have shape ({n_batch}, {n_agents}), got {moving.shape}")
-        self.positions = positions
-        self.previous_velocity = previous_velocity
-        self.herder = herder
-        self._moving = moving
-        self.neighbour_method = neighbour_method
-        self._cache: dict[str, Any] = {}
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """(n_batch, n_agents)."""
-        return self.positions.shape[0], self.positions.shape[1]
-
-    @property
-    def moving(self) -> AgentMask | None:
-        """Which followers move (given, or a non-zero previous velocity; computed when asked)."""
-        if self._moving is None and self.previous_velocity is not None:
-            v = self.previous_velocity
-            self._moving = np.einsum("bnk,bnk->bn", v, v) > 0.0
-        return self._moving
-
-    @property
-    def all_present(self) -> bool:
-        """Whether every agent has a finite position at every moment."""
-        if "all_present" not in self._cache:
-            self._cache["all_present"] = bool(self.present.all())
-        return self._cache["all_present"]
-
-    @property
-    def present(self) -> AgentMask:
-        """Which agents have a finite position, shape (n_batch, n_agents)."""
-        if "present" not in self._cache:
-            self._cache["present"] = np.isfinite(self.positions).all(axis=-1)
-        return self._cache["present"]
-
-    def pairs(self, radius: float) -> Pairs:
-        """Directed neighbour pairs closer than ``radius`` (cached; a larger search is reused)."""
-        cached: Pairs | None = self._cache.get("pairs")
-        if cached is not None and radius <= cached.radius:
-            return cached.within(radius)
-        pairs = find_pairs(self.positions, radius, method=self.neighbour_method)
-        self._cache["pairs"] = pairs
-        return pairs
-
-    def prepare_neighbours(self, radius: float) -> None:
-        """Search neighbours once up to ``radius`` so that every term reuses the same search."""
-        if radius > 0 and math.isfinite(radius):
-            self.pairs(radius)
-
-    def centre(self) -> BatchVectors:
-        """Centre of mass of the present followers, shape (n_batch, 2); NaN where none is present."""
-        if "centre" not in self._cache and self.all_present:
-            self._cache["centre"] = self.positions.mean(axis=1)
-        if "centre" not in self._cache:
-            present = self.present
-            count = present.sum(axis=1)
-            total = np.where(present[..., None], self.positions, 0.0).sum(axis=1)
-            centre = np.full((self.positions.shape[0], 2), np.nan)
-            np.divide(total, count[:, None], out=centre, where=count[:, None] > 0)
-            self._cache["centre"] = centre
-        return self._cache["centre"]
-
-    def require(self, what: str, by: str) -> np.ndarray:
-        """Return the attribute ``what``, or raise naming the term ``by`` that needs it."""
-        value = getattr(self, what)
-        if value is None:
-            raise ValueError(f"the term {by!r} needs the scene's {what}, which was not given")
-        return value
+from forcefit._typing import FloatArray
+from forcefit.geometry import (
+    ArrayGeometry,
+    Geometry,
+    NoSymbolicForm,
+    Scene,
+    Vector,
+    smootherstep,
+    zone_gate,
+)
+from forcefit.neighbours import unit_vectors
 
 
 def _positive(value: Any, what: str, *, allow_inf: bool = False, allow_zero: bool = False) -> None:
@@ -220,43 +91,13 @@ def _positive(value: Any, what: str, *, allow_inf: bool = False, allow_zero: boo
         raise ValueError(f"{what} must be {bound}, got {value!r}")
 
 
-def smootherstep(s: np.ndarray) -> np.ndarray:
-    """``6s^5 - 15s^4 + 10s^3`` on [0, 1], clipped outside: a C2 step from 0 to 1."""
-    s = np.clip(s, 0.0, 1.0)
-    return s * s * s * (s * (6.0 * s - 15.0) + 10.0)
-
-
-def zone_gate(distance: np.ndarray, radius: float, width: float) -> FloatArray:
-    """Weight of being inside the zone ``distance < radius``: 1 inside, 0 outside.
-
-    With ``width = 0`` the edge is hard (half-open: exactly at the radius is outside). With
-    ``width > 0`` the weight falls smoothly (C2, :func:`smootherstep`) from 1 at
-    ``radius - width / 2`` to 0 at ``radius + width / 2`` and is 1/2 at the radius. Animals'
-    responses fade rather than switch; soft edges also keep simulated motion from chattering on a
-    zone's edge at the frame rate, and make the radii differentiable for fitting
-    (:mod:`forcefit.nonlinear` uses the same formula).
-    """
-    distance = np.asarray(distance, dtype=float)
-    radius = float(radius)
-    if width == 0.0:
-        with np.errstate(invalid="ignore"):
-            return (distance < radius).astype(float)
-    if math.isinf(radius):
-        return np.ones_like(distance)
-    return smootherstep((radius + 0.5 * width - distance) / width)
-
-
-def _gated_mean(total: np.ndarray, weight_sum: np.ndarray) -> np.ndarray:
-    """``total / max(1, sum of weights)``: the plain mean for hard zones, continuous for soft."""
-    return total / np.maximum(weight_sum, 1.0)[..., None]
-
-
-class ForceTerm(abc.ABC):
+class ForceTerm:
     """A named feature of the scene: one 2-vector per agent per moment.
 
     Subclasses set :attr:`default_name`, store their constructor arguments unchanged as
     attributes of the same name (the scikit-learn convention, so that a library of terms can be
-    cloned and searched over), check them in :meth:`_validate`, and implement :meth:`compute`.
+    cloned and searched over), check them in :meth:`_validate`, and implement :meth:`forces`
+    (the formula, numeric and symbolic) or :meth:`compute` (numpy only).
 
     Class attributes
     ----------------
@@ -268,12 +109,24 @@ class ForceTerm(abc.ABC):
         Smallest number of followers the term makes sense for (2 for neighbour terms).
     radius_params : tuple of str
         Names of the parameters that are zone radii (fitted by :mod:`forcefit.nonlinear`).
+    radius_names : mapping of str to str
+        Short names of the radii in a fit (``{"radius": "repulsion"}``); a radius without one is
+        named ``<term name>__<parameter>``, as in :meth:`forcefit.library.ForceLibrary.set_params`.
+    radius_ties : mapping of str to str
+        A radius parameter that is the same radius as another term's when their values are
+        equal: the attraction zone's inner edge is the repulsion radius
+        (``{"inner": "repulsion"}``), and one radius is fitted for both.
+    radius_order : tuple of (str, str)
+        Pairs of radius parameters that must stay ordered, ``inner < outer``.
     """
 
     default_name: ClassVar[str] = "term"
     requires_herder: ClassVar[bool] = False
     min_agents: ClassVar[int] = 1
     radius_params: ClassVar[tuple[str, ...]] = ()
+    radius_names: ClassVar[Mapping[str, str]] = {}
+    radius_ties: ClassVar[Mapping[str, str]] = {}
+    radius_order: ClassVar[tuple[tuple[str, str], ...]] = ()
 
     name: str
 
@@ -320,6 +173,14 @@ class ForceTerm(abc.ABC):
         """The term's own parameters (radii and options), without its name."""
         return {k: v for k, v in self.get_params().items() if k != "name"}
 
+    def values(self, **replaced: Any) -> SimpleNamespace:
+        """The parameters a formula computes with: :attr:`parameters`, some replaced.
+
+        :mod:`forcefit.nonlinear` replaces radii by casadi symbols; the term's own attributes
+        keep their numbers (a formula may read them for choices of structure).
+        """
+        return SimpleNamespace(**{**self.parameters, **replaced})
+
     @property
     def interaction_radius(self) -> float:
         """Largest neighbour distance the term looks at (0 when it needs no neighbour search)."""
@@ -330,13 +191,43 @@ class ForceTerm(abc.ABC):
             raise ValueError(f"name must be a Python identifier string, got {name!r}")
         self.name = name if name is not None else self.default_name
 
-    def _validate(self) -> None:  # noqa: B027 - optional hook, not abstract
+    def _validate(self) -> None:
         """Check the parameters; raise ValueError naming the one that is wrong."""
 
     # -- evaluation ---------------------------------------------------------------------------
-    @abc.abstractmethod
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        """The term's formula: its feature on the geometry ``g`` with the parameter values ``p``.
+
+        Parameters
+        ----------
+        g : forcefit.geometry.Geometry
+            Numeric (:class:`~forcefit.geometry.ArrayGeometry`) or symbolic.
+        p : SimpleNamespace
+            The parameters by name (:meth:`values`): numbers, or casadi symbols for fitted radii.
+
+        Returns
+        -------
+        forcefit.geometry.Vector
+            One 2-vector per focal agent.
+        """
+        raise NoSymbolicForm(
+            f"the term {self.name!r} ({type(self).__name__}) states no formula on "
+            "forcefit.geometry (it implements neither forces(g, p) nor compute(scene))"
+        )
+
+    @property
+    def has_formula(self) -> bool:
+        """Whether the term states its formula in :meth:`forces` (else it is numpy only)."""
+        return type(self).forces is not ForceTerm.forces
+
     def compute(self, scene: Scene) -> FloatArray:
-        """Return the feature, an array of shape (n_batch, n_agents, 2)."""
+        """The feature on ``scene``, an array of shape (n_batch, n_agents, 2).
+
+        Evaluates :meth:`forces` with numpy; NaN for absent agents (and where a herder the term
+        needs is missing).
+        """
+        g = ArrayGeometry(scene, self.name)
+        return g.finish(self.forces(g, self.values()), requires_herder=self.requires_herder)
 
     def __call__(self, scene: Scene) -> FloatArray:
         """Evaluate the term on ``scene`` after checking that it has what the term needs."""
@@ -383,13 +274,6 @@ class ForceTerm(abc.ABC):
         return hash((type(self).__name__, tuple(sorted(self.get_params()))))
 
 
-def _finite_or_nan(feature: FloatArray, scene: Scene) -> FloatArray:
-    """NaN for absent focal agents, so missing data is never read as "no force"."""
-    if scene.all_present:
-        return feature
-    return np.where(scene.present[..., None], feature, np.nan)
-
-
 class Inertia(ForceTerm):
     """Heading of the agent's previous velocity: the pull to keep going the way it went.
 
@@ -401,9 +285,8 @@ class Inertia(ForceTerm):
     def __init__(self, *, name: str | None = None) -> None:
         self._init_name(name)
 
-    def compute(self, scene: Scene) -> FloatArray:
-        velocity = scene.require("previous_velocity", self.name)
-        return _finite_or_nan(unit_vectors(velocity), scene)
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        return g.unit(g.previous_velocity)
 
 
 class HerderRepulsion(ForceTerm):
@@ -423,6 +306,7 @@ class HerderRepulsion(ForceTerm):
     default_name = "herder_repulsion"
     requires_herder = True
     radius_params = ("radius",)
+    radius_names = {"radius": "herder"}
 
     def __init__(self, radius: float = 9.0, width: float = 0.0, *, name: str | None = None) -> None:
         self.radius = radius
@@ -434,16 +318,9 @@ class HerderRepulsion(ForceTerm):
         _positive(self.radius, f"{type(self).__name__} radius", allow_inf=True)
         _positive(self.width, f"{type(self).__name__} width", allow_zero=True)
 
-    def compute(self, scene: Scene) -> FloatArray:
-        herder = scene.require("herder", self.name)
-        offset = scene.positions - herder[:, None, :]
-        distance = np.sqrt(np.einsum("bnk,bnk->bn", offset, offset))
-        weight = zone_gate(distance, float(self.radius), float(self.width))
-        feature = weight[..., None] * unit_vectors(offset, distance)
-        missing = ~np.isfinite(distance)
-        if missing.any():
-            feature[missing] = np.nan
-        return feature
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        offset = g.herder_offset()
+        return g.unit(offset, scale=g.gate(g.norm(offset), p.radius, float(self.width)))
 
 
 class DogRepulsion(HerderRepulsion):
@@ -468,7 +345,8 @@ class NeighbourRepulsion(ForceTerm):
     empty. With ``normalise="unit"`` the sum is scaled to a unit vector instead (Strömbom's
     R̂^A, eq. 2.2); both point the same way. With a soft edge (``width > 0``) each neighbour
     counts with its :func:`zone_gate` weight g_j and the mean is ``sum g_j u_j / max(1, sum g_j)``,
-    which equals the plain mean for hard edges and is continuous as neighbours enter the zone.
+    which equals the plain mean for hard edges and is continuous as neighbours enter the zone
+    (the unit form fades in as ``min(1, sum g_j)``).
 
     Parameters
     ----------
@@ -482,6 +360,7 @@ class NeighbourRepulsion(ForceTerm):
     default_name = "repulsion"
     min_agents = 2
     radius_params = ("radius",)
+    radius_names = {"radius": "repulsion"}
 
     def __init__(
         self, radius: float = 4.0, normalise: str = "mean", width: float = 0.0, *, name: str | None = None
@@ -502,22 +381,14 @@ class NeighbourRepulsion(ForceTerm):
     def interaction_radius(self) -> float:
         return float(self.radius) + 0.5 * float(self.width)
 
-    def compute(self, scene: Scene) -> FloatArray:
-        pairs = scene.pairs(self.interaction_radius)
-        units = pairs.unit_offsets()
-        if float(self.width) > 0:
-            weight = zone_gate(pairs.distance, float(self.radius), float(self.width))
-            total = pairs.sum_per_agent(units * weight[:, None])
-            count = pairs.sum_per_agent(weight)
-        else:
-            total = pairs.sum_per_agent(units)
-            count = pairs.count_per_agent().astype(float)
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        nb = g.neighbours(self.interaction_radius)
+        weight = g.gate(nb.distance, p.radius, float(self.width))
+        total = nb.sum(weight * nb.unit)
+        count = nb.sum(weight)
         if self.normalise == "unit":
-            # a soft edge fades the unit vector in: min(1, sum of weights)
-            feature = unit_vectors(total) * np.minimum(count, 1.0)[..., None]
-        else:
-            feature = _gated_mean(total, count)
-        return _finite_or_nan(feature, scene)
+            return g.unit(total) * g.minimum(count, 1.0)
+        return total / g.maximum(count, 1.0)
 
 
 class StrombomRepulsion(NeighbourRepulsion):
@@ -539,13 +410,14 @@ class NeighbourAttraction(ForceTerm):
     """Towards the neighbours at distance in [inner, outer) (thesis eq. 4.3).
 
     The mean over the n_att neighbours in the zone of ``unit(x_j - x_i)``; zero when it is empty.
-    With soft edges a neighbour's weight is ``(1 - g(d; inner)) g(d; outer)`` (:func:`zone_gate`)
+    With soft edges a neighbour's weight is ``g(d; outer) (1 - g(d; inner))`` (:func:`zone_gate`)
     and the mean is taken as for :class:`NeighbourRepulsion`.
 
     Parameters
     ----------
     inner : float, default 4.0
-        Inner edge of the attraction zone (the repulsion radius, 4 BL for the mares).
+        Inner edge of the attraction zone (the repulsion radius, 4 BL for the mares); 0 for a
+        zone that starts at the agent.
     outer : float, default 7.0
         Outer edge (7 BL for the mares).
     width : float, default 0.0
@@ -555,6 +427,9 @@ class NeighbourAttraction(ForceTerm):
     default_name = "attraction"
     min_agents = 2
     radius_params = ("inner", "outer")
+    radius_names = {"inner": "attraction_inner", "outer": "attraction"}
+    radius_ties = {"inner": "repulsion"}
+    radius_order = (("inner", "outer"),)
 
     def __init__(
         self, inner: float = 4.0, outer: float = 7.0, width: float = 0.0, *, name: str | None = None
@@ -578,20 +453,15 @@ class NeighbourAttraction(ForceTerm):
     def interaction_radius(self) -> float:
         return float(self.outer) + 0.5 * float(self.width)
 
-    def compute(self, scene: Scene) -> FloatArray:
-        inner, outer, width = float(self.inner), float(self.outer), float(self.width)
-        if width > 0:
-            pairs = scene.pairs(self.interaction_radius)
-            weight = zone_gate(pairs.distance, outer, width)
-            if inner > 0:
-                weight = weight * (1.0 - zone_gate(pairs.distance, inner, width))
-            total = -pairs.sum_per_agent(pairs.unit_offsets() * weight[:, None])
-            count = pairs.sum_per_agent(weight)
-        else:
-            pairs = scene.pairs(outer).within(outer, inner)
-            total = -pairs.sum_per_agent(pairs.unit_offsets())
-            count = pairs.count_per_agent().astype(float)
-        return _finite_or_nan(_gated_mean(total, count), scene)
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        width = float(self.width)
+        nb = g.neighbours(self.interaction_radius)
+        weight = g.gate(nb.distance, p.outer, width)
+        if float(self.inner) > 0:
+            weight = weight * (1.0 - g.gate(nb.distance, p.inner, width))
+        total = nb.sum(weight * nb.unit)
+        count = nb.sum(weight)
+        return -total / g.maximum(count, 1.0)
 
 
 class Synchronisation(ForceTerm):
@@ -614,6 +484,7 @@ class Synchronisation(ForceTerm):
     default_name = "synchronisation"
     min_agents = 2
     radius_params = ("radius",)
+    radius_names = {"radius": "synchronisation"}
 
     def __init__(self, radius: float = 10.0, width: float = 0.0, *, name: str | None = None) -> None:
         self.radius = radius
@@ -629,21 +500,9 @@ class Synchronisation(ForceTerm):
     def interaction_radius(self) -> float:
         return float(self.radius) + 0.5 * float(self.width)
 
-    def compute(self, scene: Scene) -> FloatArray:
-        velocity = scene.require("previous_velocity", self.name)
-        moving = scene.moving
-        pairs = scene.pairs(self.interaction_radius)
-        eligible = moving[pairs.batch, pairs.j] if moving is not None else None
-        nearest = pairs.nearest(eligible)
-        b, i = np.nonzero(nearest >= 0)
-        j = nearest[b, i]
-        feature = np.zeros(scene.positions.shape)
-        heading = unit_vectors(velocity[b, j])
-        if float(self.width) > 0:
-            d = np.linalg.norm(scene.positions[b, i] - scene.positions[b, j], axis=-1)
-            heading = heading * zone_gate(d, float(self.radius), float(self.width))[:, None]
-        feature[b, i] = heading
-        return _finite_or_nan(feature, scene)
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        distance, heading = g.nearest_moving(self.interaction_radius)
+        return g.gate(distance, p.radius, float(self.width)) * heading
 
 
 class CentreAttraction(ForceTerm):
@@ -651,7 +510,7 @@ class CentreAttraction(ForceTerm):
 
     ``unit(COM - x_i)``, the herder excluded from the centre. With ``n_neighbours=k`` the centre
     is the local centre of mass of the agent's k nearest neighbours (Strömbom's n), itself
-    excluded.
+    excluded; that choice of neighbours has no symbolic form (trajectory matching cannot roll it).
 
     Parameters
     ----------
@@ -671,44 +530,9 @@ class CentreAttraction(ForceTerm):
         if k is not None and not (isinstance(k, int | np.integer) and not isinstance(k, bool) and k >= 1):
             raise ValueError(f"n_neighbours must be None or a positive integer, got {k!r}")
 
-    def compute(self, scene: Scene) -> FloatArray:
-        positions = scene.positions
-        if self.n_neighbours is None:
-            centre = scene.centre()[:, None, :]
-        else:
-            n_agents = positions.shape[1]
-            k = min(int(self.n_neighbours), n_agents - 1)
-            if k < 1:
-                return _finite_or_nan(np.zeros(positions.shape), scene)
-            if scene.all_present:
-                idx = nearest_neighbours(positions, k, method=scene.neighbour_method)
-                b = np.arange(positions.shape[0])[:, None, None]
-                centre = positions[b, idx].mean(axis=2)
-            else:
-                centre = _local_centre_with_gaps(positions, scene.present, k)
-        return _finite_or_nan(unit_vectors(centre - positions), scene)
-
-
-def _local_centre_with_gaps(positions: FloatArray, present: np.ndarray, k: int) -> FloatArray:
-    """Mean position of each agent's k nearest present neighbours (fewer if fewer are present).
-
-    Dense search; used when some agents are absent (tracking gaps), so groups are small.
-    """
-    n_agents = positions.shape[1]
-    filled = np.where(present[..., None], positions, 0.0)
-    diff = filled[:, :, None, :] - filled[:, None, :, :]
-    d2 = np.einsum("bijk,bijk->bij", diff, diff)
-    usable = present[:, None, :] & ~np.eye(n_agents, dtype=bool)[None]
-    d2 = np.where(usable, d2, np.inf)
-    order = np.argsort(d2, axis=2, kind="stable")[:, :, :k]
-    chosen = np.take_along_axis(usable, order, axis=2)  # (B, N, k): a real neighbour?
-    b = np.arange(positions.shape[0])[:, None, None]
-    picked = np.where(chosen[..., None], filled[b, order], 0.0)
-    count = chosen.sum(axis=2)
-    centre = np.full(positions.shape, np.nan)
-    np.divide(picked.sum(axis=2), count[..., None], out=centre, where=count[..., None] > 0)
-    # an agent with no present neighbour has no local centre: no pull
-    return np.where(count[..., None] > 0, centre, positions)
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        centre = g.centre() if self.n_neighbours is None else g.local_centre(int(self.n_neighbours))
+        return g.unit(centre - g.positions)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -716,17 +540,16 @@ def _local_centre_with_gaps(positions: FloatArray, present: np.ndarray, k: int) 
 
 
 class FunctionTerm(ForceTerm):
-    """Base of the term classes made by :func:`force_term` from a function of the scene."""
+    """Base of the term classes made by :func:`force_term` from a function of the geometry."""
 
-    _function: ClassVar[Callable[..., np.ndarray]]
+    _function: ClassVar[Callable[..., Any]]
 
-    def compute(self, scene: Scene) -> FloatArray:
-        feature = type(self)._function(scene, **self.parameters)
-        return np.asarray(feature, dtype=float)
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        return type(self)._function(g, **vars(p))
 
 
 def force_term(
-    function: Callable[..., np.ndarray] | None = None,
+    function: Callable[..., Any] | None = None,
     *,
     name: str | None = None,
     requires_herder: bool = False,
@@ -734,32 +557,34 @@ def force_term(
     radius_params: Sequence[str] = (),
     interaction_radius: str | None = None,
 ) -> Any:
-    """Make a :class:`ForceTerm` class from a function ``f(scene, **params) -> (n_batch, n_agents, 2)``.
+    """Make a :class:`ForceTerm` class from a formula ``f(g, **params) -> vector``.
 
-    The function's keyword parameters (after ``scene``) become the term's parameters, with their
-    defaults. Use it bare (``@force_term``) or with options (``@force_term(name="wall")``). The
-    decorated name is the class: call it to make a term, ``wall(arena_radius=25.0)``.
+    ``g`` is the geometry of :mod:`forcefit.geometry` (numeric or symbolic); the function's
+    keyword parameters (after ``g``) become the term's parameters, with their defaults. Use it
+    bare (``@force_term``) or with options (``@force_term(name="wall")``). The decorated name is
+    the class: call it to make a term, ``wall(arena_radius=25.0)``.
 
     Parameters
     ----------
     name : str, optional
         Default term name; the function's name when not given.
     requires_herder : bool
-        The function reads ``scene.herder``.
+        The function reads ``g.herder_offset()``.
     min_agents : int
         Smallest number of followers the term needs.
     radius_params : sequence of str
-        Parameters that are radii: they must be positive, and :mod:`forcefit.nonlinear` may fit them.
+        Parameters that are radii: they must be positive, and
+        :func:`forcefit.nonlinear.fit_radii` fits them (named ``<term>__<param>`` there).
     interaction_radius : str, optional
         Name of the parameter that bounds the neighbour search (if the function uses
-        ``scene.pairs``), so the library can search once for all terms.
+        ``g.neighbours``), so the library can search once for all terms.
     """
 
-    def build(func: Callable[..., np.ndarray]) -> type[FunctionTerm]:
+    def build(func: Callable[..., Any]) -> type[FunctionTerm]:
         signature = inspect.signature(func)
         params = list(signature.parameters.values())
         if not params:
-            raise TypeError(f"{func.__name__} must take the scene as its first argument")
+            raise TypeError(f"{func.__name__} must take the geometry as its first argument")
         own = params[1:]
         for p in own:
             if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):

@@ -22,7 +22,8 @@ from forcefit.nonlinear import (
 from forcefit.regressors import SolverError
 from forcefit.synthetic import THESIS_RADII
 from forcefit.synthetic import harem as synthetic_harem
-from forcefit.terms import Scene, force_term
+from forcefit.data import Trajectories
+from forcefit.terms import Inertia, Scene, force_term
 
 RADII = {"repulsion": 3.3, "attraction": 8.1, "herder": 7.7, "synchronisation": 11.2}
 
@@ -184,12 +185,23 @@ def test_fit_radii_bad_input(noise_free):
     with pytest.raises(ValueError, match="starts must be a positive integer or a list of radii"):
         fit_radii(data, starts=0)
 
-    @force_term(radius_params=("distance",))
-    def wall(scene, distance=3.0):
-        return np.zeros(scene.positions.shape)
 
-    with pytest.raises(ValueError, match=r"the term 'wall' \(wall\) has radius parameters"):
-        fit_radii(data, ForceLibrary([*harem(width=1.0), wall()]))
+def test_a_numpy_only_term_keeps_its_radius_with_a_warning(noise_free):
+    data, _ = noise_free
+
+    @force_term(radius_params=("distance",))
+    def numpy_wall(g, distance=3.0):
+        """A constant drift, computed with numpy on the scene."""
+        return np.full(g.scene.positions.shape, 0.01)
+
+    library = ForceLibrary([*harem(width=1.0), numpy_wall()])
+    assert "numpy_wall__distance" not in library_radii(library)
+    with pytest.warns(UserWarning, match=r"the term 'numpy_wall' has no symbolic form .*held at distance=3.0"):
+        design = radii_design(data, library, RADII)
+    reference = with_radii(library, RADII).design(data)
+    np.testing.assert_allclose(design.X, reference.X, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match=r"cannot roll the term 'numpy_wall' \(numpy_wall\): it has no symbolic form"):
+        match_trajectories(data, ForceModel(library, grouping="shared").fit(data), horizon=10)
 
 
 def test_fit_radii_raises_with_ipopt_status(noise_free):
@@ -330,3 +342,63 @@ def test_match_trajectories_bad_input(small_noisy):
         match_trajectories(data, heading)
     with pytest.raises(TypeError, match="model must be a fitted forcefit.model.ForceModel"):
         match_trajectories(data, pd.DataFrame())
+
+
+# -- a user's term, written once, in the radius fit and in trajectory matching ---------------------
+
+
+@force_term(radius_params=("distance",))
+def arena_wall(g, arena_radius=10.0, distance=3.0, width=1.0):
+    """Towards the centre of a circular arena, gated by the distance to its wall."""
+    to_wall = arena_radius - g.norm(g.positions)
+    return -g.unit(g.positions, scale=g.gate(to_wall, distance, width))
+
+
+WALL_COEFFICIENTS = np.array([1.0, 1.5])  # inertia, arena_wall (BL/s)
+
+
+@pytest.fixture(scope="module")
+def arena_data():
+    """Eight agents in a circular arena, moved by inertia and ``arena_wall(distance=3)``."""
+    rng = np.random.default_rng(0)
+    fps, n_agents = 10.0, 8
+    library = ForceLibrary([Inertia(), arena_wall(distance=3.0)])
+    angle = rng.uniform(0.0, 2.0 * np.pi, (2, n_agents))
+    x = 6.0 * np.sqrt(rng.uniform(size=n_agents))[:, None] * np.stack([np.cos(angle[0]), np.sin(angle[0])], -1)
+    v = np.stack([np.cos(angle[1]), np.sin(angle[1])], -1)
+    positions = [x]
+    for _ in range(399):
+        features = library.compute(Scene(x[None], v[None]))[0]  # (agents, 2, terms)
+        v = features @ WALL_COEFFICIENTS + rng.normal(0.0, 0.05, x.shape)
+        x = x + v / fps
+        positions.append(x)
+    return Trajectories(np.stack(positions), fps=fps, instance="arena")
+
+
+def test_a_users_term_is_one_definition_in_numpy_and_casadi(arena_data):
+    library = ForceLibrary([Inertia(), arena_wall(distance=2.2)])
+    assert library_radii(library) == {"arena_wall__distance": 2.2}
+    casadi_design = radii_design(arena_data, library, {"arena_wall__distance": 3.4})
+    reference = with_radii(library, {"arena_wall__distance": 3.4}).design(arena_data)
+    np.testing.assert_allclose(casadi_design.X, reference.X, rtol=0, atol=1e-12)
+    frames = np.asarray(arena_data.positions[1:60])
+    scene = Scene(frames, np.diff(np.asarray(arena_data.positions[:60]), axis=0))
+    np.testing.assert_allclose(rollout_features(scene, library), library.compute(scene), rtol=0, atol=1e-12)
+
+
+def test_fit_radii_recovers_the_radius_of_a_users_term(arena_data):
+    library = ForceLibrary([Inertia(), arena_wall(distance=1.0)])
+    fit = fit_radii(arena_data, library, grouping="pooled", starts=2, seed=0,
+                    bounds={"arena_wall__distance": (0.5, 6.0)})
+    assert abs(fit.radii["arena_wall__distance"] - 3.0) < 0.05, fit.radii
+    assert fit.library["arena_wall"].distance == pytest.approx(fit.radii["arena_wall__distance"])
+    np.testing.assert_allclose(fit.model.coef_[0], WALL_COEFFICIENTS, atol=0.05)
+
+
+def test_trajectory_matching_rolls_a_users_term(arena_data):
+    model = ForceModel(ForceLibrary([Inertia(), arena_wall(distance=3.0)]), grouping="pooled")
+    model.fit(arena_data)
+    result = match_trajectories(arena_data, model, horizon=10, max_iter=5, passes=1)
+    assert result.rmse_after <= result.rmse_before
+    assert result.simulate_rmse_after == pytest.approx(window_rmse(result.model, arena_data, 10), rel=1e-12)
+    np.testing.assert_allclose(result.model.coef_[0], WALL_COEFFICIENTS, atol=0.1)

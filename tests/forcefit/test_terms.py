@@ -1191,25 +1191,25 @@ def test_terms_need_a_scene():
 
 
 @force_term(radius_params=("distance",))
-def wall(scene, centre=(0.0, 0.0), arena_radius=20.0, distance=3.0):
+def wall(g, centre=(0.0, 0.0), arena_radius=20.0, distance=3.0):
     """Push away from the wall of a circular arena when closer than ``distance`` to it."""
-    offset = scene.positions - np.asarray(centre)
-    r = np.linalg.norm(offset, axis=-1, keepdims=True)
-    near = (arena_radius - r) < distance
-    return np.where(near, -unit_vectors(offset), 0.0)
+    offset = g.positions - centre
+    near = g.gate(arena_radius - g.norm(offset), distance, 0.0)
+    return -g.unit(offset, scale=near)
 
 
 @force_term(name="herder_pull", requires_herder=True)
-def towards_herder(scene, gain=1.0):
+def towards_herder(g, gain=1.0):
     """Towards the herder."""
-    return gain * unit_vectors(scene.herder[:, None, :] - scene.positions)
+    return g.unit(g.herder_offset(), scale=-gain)
 
 
 @force_term(min_agents=2, radius_params=("radius",), interaction_radius="radius")
-def crowding(scene, radius=2.0):
+def crowding(g, radius=2.0):
     """Number of neighbours closer than ``radius``, along x."""
-    count = scene.pairs(radius).count_per_agent().astype(float)
-    return np.stack([count, np.zeros_like(count)], axis=-1)
+    nb = g.neighbours(radius)
+    count = nb.sum(g.gate(nb.distance, radius, 0.0))
+    return g.vector(count, 0.0 * count)
 
 
 def test_force_term_makes_a_term_class_with_defaults():
@@ -1271,13 +1271,29 @@ def test_force_term_clone_repr_pickle_and_set_params():
 
 def test_force_term_used_bare():
     @force_term
-    def drift(scene, direction=(1.0, 0.0)):
-        return np.broadcast_to(np.asarray(direction, dtype=float), scene.positions.shape)
+    def drift(g, direction=(1.0, 0.0)):
+        return 0.0 * g.positions + direction
 
     term = drift()
     assert term.name == "drift"
     np.testing.assert_array_equal(term(scene_of(A))[0], [[1.0, 0.0]] * 3)
     assert clone(term) == term
+
+
+def test_force_term_may_compute_with_numpy_on_the_scene():
+    @force_term
+    def spread(g, gain=1.0):
+        """numpy only: the offset from the median position, through the numpy scene."""
+        positions = g.scene.positions
+        return gain * (positions - np.median(positions, axis=1, keepdims=True))
+
+    feature = spread(gain=2.0)(scene_of(A))
+    np.testing.assert_allclose(feature[0], 2.0 * (np.asarray(A) - np.median(A, axis=0)), rtol=1e-15)
+
+
+def test_force_term_features_are_nan_for_absent_agents():
+    feature = wall()(scene_of([[23.0, 0.0], [np.nan, np.nan], [10.0, 0.0]]))
+    assert np.isnan(feature[0, 1]).all() and np.isfinite(feature[0, [0, 2]]).all()
 
 
 def test_force_term_rejects_unknown_constructor_arguments():
@@ -1287,8 +1303,8 @@ def test_force_term_rejects_unknown_constructor_arguments():
 
 def test_force_term_checks_the_shape_it_returns():
     @force_term
-    def flat(scene, scale=1.0):
-        return np.zeros(scene.positions.shape[:2])
+    def flat(g, scale=1.0):
+        return 0.0 * g.norm(g.positions)
 
     with pytest.raises(
         ValueError, match=r"the term 'flat' returned shape \(1, 3\), expected \(1, 3, 2\)"
@@ -1327,7 +1343,7 @@ def test_force_term_rejects_functions_it_cannot_turn_into_terms():
         def sized(scene, radius=1.0):
             return scene.positions
 
-    with pytest.raises(TypeError, match="must take the scene as its first argument"):
+    with pytest.raises(TypeError, match="must take the geometry as its first argument"):
 
         @force_term
         def nothing():
