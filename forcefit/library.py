@@ -27,8 +27,9 @@ Two targets
     frame (the inertia of a constant-speed walker is the heading of its last step).
 
     That least-squares problem is biased when headings are noisy: the noisy heading enters both
-    sides (errors in variables). On Strömbom's sheep (noise e = 0.3 against h = 0.5) it returns
-    about half the true ratios. :class:`forcefit.model.ForceModel` therefore refines its
+    sides (errors in variables), and the ratios come out too small (``python -m
+    studies.sheep_recovery`` measures by how much). :class:`forcefit.model.ForceModel` therefore
+    refines its
     solution by maximising the mean cosine between the observed and the predicted heading,
     ``sum u . unit(F c)``, which is consistent for noise symmetric about the force's direction
     (the mean observed heading then points along the force); see ``heading_loss`` there.
