@@ -58,7 +58,7 @@ from dogsim.flock import (
     initial_flock,
     noise_from_uniforms,
 )
-from dogsim.render import draw_frame
+from dogsim.render import draw_state
 from dogsim.shepherd import (
     collecting_threshold,
     furthest_sheep,
@@ -711,17 +711,7 @@ class HerdingEnv(gymnasium.Env):
         """The field, flock, dog (with its path so far) and goal as an RGB array (``rgb_array`` mode)."""
         if self.render_mode is None:
             return None
-        state = self.state
-        config = self.config
-        return draw_frame(
-            state.sheep[0],
-            state.dog[0],
-            field=config.flock,
-            goal=config.goal,
-            goal_radius=config.goal_radius,
-            collecting=bool(state.collecting[0]),
-            trail=np.array(self._trail),
-        )
+        return draw_state(self.state, trail=np.array(self._trail))
 
 
 def _register() -> None:

@@ -2,10 +2,11 @@
 
 Drawing takes arrays (the sheep's and the dog's positions, the dog's phase) and the task's
 geometry (the field and the sheep's start square of a :class:`~dogsim.flock.FlockParams`, the
-goal and its radius), so this module sits below the simulator: :class:`dogsim.env.HerdingEnv`
-draws through :func:`draw_frame`, and nothing here imports the env or the runner.
-:func:`draw_state` and :func:`plot_episode` read the same arrays from a
-:class:`~dogsim.env.HerdingState` and from a :class:`~dogsim.runner.Recording`.
+goal and its radius): :func:`draw_frame` and :func:`plot_trajectories`. :func:`draw_state` and
+:func:`plot_episode` read those from a :class:`~dogsim.env.HerdingState` and from a
+:class:`~dogsim.runner.Recording` by their attributes, without importing either type. So this
+module sits below the simulator: :meth:`dogsim.env.HerdingEnv.render` draws through
+:func:`draw_state`, and nothing here imports the env or the runner.
 
 Plotting needs matplotlib, imported only when a picture is drawn (:func:`pyplot`).
 """
