@@ -23,13 +23,19 @@ import pandas as pd
 from forcefit._typing import IntArray
 from forcefit.data._checks import PathOrBuffer, check_fps, parse_numbers, source_name
 from forcefit.data.reading import missing_notes, warn_about_reading
-from forcefit.data.trajectories import Trajectories, TrajectorySet, register_format_functions
+from forcefit.data.trajectories import (
+    LONG_COLUMNS,
+    Trajectories,
+    TrajectorySet,
+    register_format_functions,
+)
 
 __all__ = ["CSV_COLUMNS", "read_csv", "write_csv"]
 
-#: the required columns of the long CSV format, in the order :func:`write_csv` writes them
-CSV_COLUMNS: tuple[str, ...] = ("instance", "frame", "id", "role", "x", "y")
-_OPTIONAL_COLUMNS = ("fps", "units", "body_length")
+#: the required columns of the long CSV format, in the order :func:`write_csv` writes them (the
+#: file is the containers' long table, :meth:`TrajectorySet.to_dataframe`)
+CSV_COLUMNS: tuple[str, ...] = LONG_COLUMNS[:6]
+_OPTIONAL_COLUMNS = LONG_COLUMNS[6:]
 _ROLES = ("herder", "follower")
 _LABEL_COLUMNS = ("instance", "id", "role", "units")
 

@@ -40,15 +40,7 @@ __all__ = ["LONG_COLUMNS", "Trajectories", "TrajectorySet", "from_arrays"]
 
 #: the columns of :meth:`TrajectorySet.to_dataframe`, one row per agent per frame
 LONG_COLUMNS: tuple[str, ...] = (
-    "instance",
-    "frame",
-    "id",
-    "role",
-    "x",
-    "y",
-    "fps",
-    "units",
-    "body_length",
+    "instance", "frame", "id", "role", "x", "y", "fps", "units", "body_length"
 )
 _FIELDS = ("positions", "fps", "ids", "herder", "instance", "units", "body_length", "reading")
 
