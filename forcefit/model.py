@@ -14,8 +14,8 @@ the herder taken from the data (:meth:`ForceModel.simulate`), which is how the t
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -62,6 +62,10 @@ class Rollout:
     moving : ndarray of bool, shape (n_frames, n_followers)
         The frames in which each follower moves in the data (those that count in errors).
     herder : ndarray of shape (n_frames, 2) or None
+    predicted_velocity : ndarray of shape (n_frames, n_followers, 2) or None
+        The one-step velocities the model predicts from the observed states
+        (:meth:`ForceModel.predict_velocity`), when :func:`simulate_models` was asked for them
+        (``predict=True``); None otherwise.
     """
 
     instance: str
@@ -74,6 +78,7 @@ class Rollout:
     rolled: np.ndarray
     moving: np.ndarray
     herder: FloatArray | None
+    predicted_velocity: FloatArray | None = None
 
     def rmse(self) -> FloatArray:
         """Position RMSE per follower (eq. 4.8 with the mean over time); NaN where not rolled."""
@@ -788,4 +793,175 @@ class ForceModel(BaseEstimator):
         return "\n".join([head, *("  " + line for line in self.equations())])
 
 
-__all__ = ["ALL", "ForceModel", "Rollout", "refine_heading"]
+def simulate_models(
+    models: Mapping[Hashable, ForceModel],
+    data: TrajectorySet | Trajectories | Sequence[Trajectories] | Mapping[Hashable, Any],
+    *,
+    mode: Literal["together", "one"] = "together",
+    roll: Literal["moving", "fitted"] = "moving",
+    predict: bool = False,
+    library: ForceLibrary | None = None,
+) -> dict[Hashable, list[Rollout]]:
+    """Roll many fitted models over trajectories in one batched :meth:`ForceModel.simulate`.
+
+    Every model gets its own copy of every instance of its data, with the coefficients the model
+    gives that instance's followers (:meth:`ForceModel.coefficients`), and all the copies are
+    simulated in one batch. The models must share the target, the reference and the moving
+    thresholds, and one library must hold every term of every model: a model with fewer terms
+    (an ablation) is rolled in that library with the coefficient 0 for the terms it lacks, which
+    moves its followers as its own library does up to rounding. A model rolled in its own
+    library with ``roll="moving"`` gives the rollouts of its own :meth:`ForceModel.simulate`.
+
+    Parameters
+    ----------
+    models : mapping of name to ForceModel
+        Fitted models, any grouping. The names key the result and the error messages.
+    data : TrajectorySet, Trajectories, list of Trajectories, or mapping of name to one of these
+        The same trajectories for every model, or each model's own (a mapping with the keys of
+        ``models``: each fold's model on its held-out instances, say).
+    mode : {"together", "one"}, default "together"
+        As in :meth:`ForceModel.simulate`: all followers of an instance rolled at once, or each
+        on its own with the others replayed from the data.
+    roll : {"moving", "fitted"}, default "moving"
+        Which followers with coefficients are rolled. ``"moving"``: those that move at least
+        ``min_displacement`` in the instance, as :meth:`ForceModel.simulate` does. ``"fitted"``:
+        only those with a frame that would enter a fit on the instance (moving at ``min_speed``
+        between its second and next-to-last frames), the followers a held-out evaluation judges
+        (:mod:`forcefit.selection`). The others are replayed from the data.
+    predict : bool, default False
+        Also give every rollout the one-step velocities predicted from the observed states
+        (:meth:`ForceModel.predict_velocity`, in the same library) as ``predicted_velocity``.
+    library : ForceLibrary, optional
+        The library every model is rolled in; by default the library of the model with the most
+        terms.
+
+    Returns
+    -------
+    dict of name to list of Rollout
+        For every model, one Rollout per instance of its data, in order, with the instance's own
+        label.
+
+    Raises
+    ------
+    ValueError
+        When the models differ in target, reference or thresholds, a model has a term that the
+        library lacks, ``data`` does not give every model its trajectories, or no model has
+        coefficients for a follower it would roll.
+
+    Examples
+    --------
+    The shared fit and the fit without attraction, rolled together over the same data:
+
+    >>> from forcefit.model import ForceModel, simulate_models
+    >>> from forcefit.synthetic import harem
+    >>> data, truth = harem(n_instances=2, n_mares=3, durations=[5.0, 5.0], seed=0)
+    >>> models = {
+    ...     "shared": ForceModel(library=truth.library, grouping="shared").fit(data),
+    ...     "no attraction": ForceModel(
+    ...         library=truth.library.without("attraction"), grouping="shared"
+    ...     ).fit(data),
+    ... }
+    >>> rollouts = simulate_models(models, data)
+    >>> [len(rollouts[name]) for name in models]
+    [2, 2]
+    >>> rollouts["shared"][0].rmse().shape
+    (3,)
+    """
+    if not isinstance(models, Mapping) or not models:
+        raise ValueError(
+            "models must be a non-empty mapping of name to fitted ForceModel, got "
+            f"{type(models).__name__}{' (empty)' if isinstance(models, Mapping) else ''}"
+        )
+    names = list(models)
+    for name in names:
+        if not isinstance(models[name], ForceModel):
+            raise TypeError(
+                f"models[{name!r}] must be a fitted ForceModel, got {type(models[name]).__name__}"
+            )
+        models[name]._check_fitted()
+    if mode not in ("together", "one"):
+        raise ValueError(f"mode must be 'together' or 'one', got {mode!r}")
+    if roll not in ("moving", "fitted"):
+        raise ValueError(f"roll must be 'moving' or 'fitted', got {roll!r}")
+    first = models[names[0]]
+    for name in names[1:]:
+        for attr in ("target", "reference", "min_speed", "min_displacement"):
+            if getattr(models[name], attr) != getattr(first, attr):
+                raise ValueError(
+                    f"models {names[0]!r} and {name!r} differ in {attr} "
+                    f"({getattr(first, attr)!r} and {getattr(models[name], attr)!r}); models rolled "
+                    "in one batch must share the target, the reference and the moving thresholds"
+                )
+    if library is None:
+        widest = max(names, key=lambda n: len(models[n].library_))
+        library, owner = models[widest].library_, f"the library of model {widest!r}"
+    elif not isinstance(library, ForceLibrary):
+        raise TypeError(f"library must be a ForceLibrary or None, got {type(library).__name__}")
+    else:
+        owner = "library"
+    for name in names:
+        for term in models[name].library_:
+            if term.name not in library or library[term.name] != term:
+                raise ValueError(
+                    f"model {name!r} has the term {term!r}, which {owner} lacks; models rolled "
+                    "in one batch must have all their terms in one library"
+                )
+    if isinstance(data, Mapping):
+        missing = [n for n in names if n not in data]
+        unknown = [k for k in data if k not in models]
+        if missing or unknown:
+            raise ValueError(
+                "data must map every model's name to its trajectories and no other name; "
+                f"missing {missing}, unknown {unknown}"
+            )
+        sets = {name: as_trajectory_set(data[name]) for name in names}
+    else:
+        shared = as_trajectory_set(data)
+        sets = dict.fromkeys(names, shared)
+    # every model's copy of an instance is labelled "<instance>#<m>" (unique in the batch)
+    terms = library.names
+    rows: list[tuple[str, str, str, float]] = []
+    batch: list[tuple[int, Trajectories, str]] = []
+    for m, name in enumerate(names):
+        model = models[name]
+        for traj in sets[name]:
+            label = f"{traj.instance}#{m}"
+            if roll == "fitted":
+                frames = instance_frames(
+                    traj, min_speed=model.min_speed, min_displacement=model.min_displacement
+                )
+                moves = frames.fit_mask.any(axis=0)
+                ids = [ident for ident, ok in zip(frames.ids, moves, strict=True) if ok]
+            else:
+                ids = list(traj.follower_ids)
+            for ident in ids:
+                coef = model.coefficients(traj.instance, ident)
+                if coef is None:
+                    continue
+                value = dict(zip(model.terms_, coef.tolist(), strict=True))
+                rows.extend((label, ident, t, float(value.get(t, 0.0))) for t in terms)
+            batch.append((m, traj, label))
+    if not rows:
+        raise ValueError(
+            "no model has coefficients for a follower of its trajectories that it would roll "
+            f"(roll={roll!r}), so there is nothing to simulate; a model fitted with "
+            "grouping='specific' has coefficients only for the instances it was fitted on"
+        )
+    combined = ForceModel.from_coefficients(
+        pd.DataFrame(rows, columns=["instance", "individual", "term", "value"]),
+        library=library,
+        target=first.target,
+        reference=first.reference,
+        min_speed=first.min_speed,
+        min_displacement=first.min_displacement,
+    )
+    relabelled = TrajectorySet(traj.replace(instance=label) for _, traj, label in batch)
+    rollouts = combined.simulate(relabelled, mode=mode)
+    predicted = combined.predict_velocity(relabelled) if predict else [None] * len(batch)
+    out: dict[Hashable, list[Rollout]] = {name: [] for name in names}
+    for (m, traj, _), rollout, velocity in zip(batch, rollouts, predicted, strict=True):
+        out[names[m]].append(replace(rollout, instance=traj.instance, predicted_velocity=velocity))
+    return out
+
+
+__all__ = ["ALL", "ForceModel", "Rollout", "refine_heading", "simulate_models"]

@@ -101,8 +101,8 @@ from threadpoolctl import threadpool_limits
 
 from forcefit.data import Trajectories, TrajectorySet
 from forcefit.library import DesignMatrix, ForceLibrary, as_trajectory_set, harem, instance_frames
-from forcefit.metrics import information_criteria
-from forcefit.model import ForceModel
+from forcefit.metrics import directional_error, information_criteria, velocity_r2
+from forcefit.model import ForceModel, simulate_models
 
 #: every held-out metric, and whether larger values are better
 METRICS: dict[str, bool] = {
@@ -248,53 +248,6 @@ class _FoldTask:
         return clone(self.model).fit(TrajectorySet(data[int(i)] for i in self.train))
 
 
-def _held_out_model(
-    fitted: Sequence[ForceModel], data: TrajectorySet, splits: Sequence[tuple[np.ndarray, np.ndarray]]
-) -> tuple[ForceModel | None, TrajectorySet | None, list[int]]:
-    """One model whose "specific" coefficients are each fold's fit, on relabelled instances.
-
-    Every (fold, held-out instance) pair becomes the instance ``"<label>@<fold>"`` with the
-    coefficients that fold's model gives its individuals, so that all held-out rollouts of a
-    model run in one batched call. Only the individuals that move in the held-out instance
-    (:func:`forcefit.preprocess.moving_mask`, as in fits) get coefficients; the others are
-    replayed from the data, as the thesis leaves resting horses out.
-    """
-    template = fitted[0]
-    rows: list[tuple[str, str, str, float]] = []
-    trajs: list[Trajectories] = []
-    owner: list[int] = []
-    for k, (model, (_, test)) in enumerate(zip(fitted, splits, strict=True)):
-        for j in test:
-            traj = data[int(j)]
-            label = f"{traj.instance}@{k}"
-            frames = instance_frames(
-                traj, min_speed=template.min_speed, min_displacement=template.min_displacement
-            )
-            moving = frames.fit_mask.any(axis=0)
-            for ident, moves in zip(frames.ids, moving, strict=True):
-                c = model.coefficients(traj.instance, ident) if moves else None
-                if c is None:
-                    continue
-                rows.extend(
-                    (label, ident, name, float(v)) for name, v in zip(model.terms_, c, strict=True)
-                )
-            # an instance in which nobody was fitted stays in (replayed, it predicts nothing)
-            trajs.append(traj.replace(instance=label))
-            owner.append(k)
-    if not rows:
-        return None, None, owner
-    table = pd.DataFrame(rows, columns=["instance", "individual", "term", "value"])
-    model = ForceModel.from_coefficients(
-        table,
-        library=template.library_,
-        target=template.target,
-        reference=template.reference,
-        min_speed=template.min_speed,
-        min_displacement=template.min_displacement,
-    )
-    return model, TrajectorySet(trajs), owner
-
-
 def _step_arrays(
     model: ForceModel, data: TrajectorySet
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]]:
@@ -313,25 +266,6 @@ def _step_arrays(
         )
         out.append((p, frames.velocity, mask, frames.ids))
     return out
-
-
-def _pooled_r2(p: np.ndarray, o: np.ndarray) -> float:
-    if p.shape[0] == 0:
-        return float("nan")
-    ss_res = float(np.sum((p - o) ** 2))
-    ss_tot = float(np.sum((o - o.mean(axis=0)) ** 2))
-    if ss_tot == 0.0:
-        return 1.0 if ss_res == 0.0 else 0.0
-    return 1.0 - ss_res / ss_tot
-
-
-def _cosine_error(p: np.ndarray, o: np.ndarray) -> np.ndarray:
-    """``1 - cos`` of rows of shape (n, 2); NaN where either is zero."""
-    dot = np.einsum("nk,nk->n", p, o)
-    denom = np.linalg.norm(p, axis=-1) * np.linalg.norm(o, axis=-1)
-    out = np.full(dot.shape, np.nan)
-    np.divide(dot, denom, out=out, where=denom > 0)
-    return 1.0 - np.clip(out, -1.0, 1.0)
 
 
 def _nanmean(values: np.ndarray) -> float:
@@ -353,10 +287,29 @@ def _evaluate(
     rollout: bool,
     fitted: Sequence[ForceModel] | None = None,
 ) -> _Evaluation:
-    """Held-out metrics of ``model`` on every fold (fits, then one batched rollout)."""
+    """Held-out metrics of ``model`` on every fold (fits, then one batched rollout).
+
+    Each fold's model predicts and rolls the individuals of its held-out instances that move in
+    them (:func:`forcefit.model.simulate_models` with ``roll="fitted"``, all folds in one batch);
+    the others are replayed from the data, as the thesis leaves resting horses out.
+    """
     if fitted is None:
         fitted = [clone(model).fit(TrajectorySet(data[int(i)] for i in train)) for train, _ in splits]
-    held_model, held_data, owner = _held_out_model(fitted, data, splits)
+    held = [TrajectorySet(data[int(j)] for j in test) for _, test in splits]
+    steps = [_step_arrays(m, h) for m, h in zip(fitted, held, strict=True)]
+    for k, (fold_steps, (_, test)) in enumerate(zip(steps, splits, strict=True)):
+        if not any(mask.any() for _, _, mask, _ in fold_steps):
+            labels = [data[int(j)].instance for j in test]
+            raise ValueError(
+                f"fold {k}: no moving individual of the held-out instance(s) {labels} was fitted "
+                "on the training instances, so there is nothing to predict (check the ids, or "
+                "use more training instances)"
+            )
+    rollouts = (
+        simulate_models(dict(enumerate(fitted)), dict(enumerate(held)), roll="fitted")
+        if rollout
+        else {k: [None] * len(h) for k, h in enumerate(held)}
+    )
     n_folds = len(splits)
     per_fold: dict[str, list[list[np.ndarray]]] = {
         "p": [[] for _ in range(n_folds)],
@@ -365,15 +318,13 @@ def _evaluate(
         "de": [[] for _ in range(n_folds)],
     }
     individual_rows: list[dict[str, Any]] = []
-    if held_model is not None and held_data is not None:
-        steps = _step_arrays(held_model, held_data)
-        rollouts = held_model.simulate(held_data) if rollout else [None] * len(held_data)
-        for traj, k, (p, o, mask, ids), ro in zip(held_data, owner, steps, rollouts, strict=True):
+    for k in range(n_folds):
+        for traj, (p, o, mask, ids), ro in zip(held[k], steps[k], rollouts[k], strict=True):
             per_fold["p"][k].append(p[mask])
             per_fold["o"][k].append(o[mask])
             step_err = np.full(mask.shape, np.nan)
-            step_err[mask] = _cosine_error(p[mask], o[mask])
-            instance = traj.instance.rsplit("@", 1)[0]
+            step_err[mask] = directional_error(p[mask], o[mask])
+            instance = traj.instance
             rmse = ro.rmse() if ro is not None else None
             de = ro.directional_error() if ro is not None else None
             if ro is not None:
@@ -386,7 +337,7 @@ def _evaluate(
                     "fold": k,
                     "instance": instance,
                     "individual": ident,
-                    "r2": _pooled_r2(p[mask[:, n], n], o[mask[:, n], n]),
+                    "r2": velocity_r2(p[mask[:, n], n], o[mask[:, n], n]),
                     "step_directional_error": _nanmean(step_err[:, n]),
                     "n_frames": int(mask[:, n].sum()),
                 }
@@ -396,15 +347,8 @@ def _evaluate(
                 individual_rows.append(record)
     fold_rows = []
     for k, (train, test) in enumerate(splits):
-        p = np.concatenate(per_fold["p"][k]) if per_fold["p"][k] else np.zeros((0, 2))
-        o = np.concatenate(per_fold["o"][k]) if per_fold["o"][k] else np.zeros((0, 2))
-        if p.shape[0] == 0:
-            labels = [data[int(j)].instance for j in test]
-            raise ValueError(
-                f"fold {k}: no moving individual of the held-out instance(s) {labels} was fitted "
-                "on the training instances, so there is nothing to predict (check the ids, or "
-                "use more training instances)"
-            )
+        p = np.concatenate(per_fold["p"][k])
+        o = np.concatenate(per_fold["o"][k])
         record = {
             "fold": k,
             "instances": ",".join(data[int(j)].instance for j in test),
@@ -415,8 +359,8 @@ def _evaluate(
         if rollout:
             record["rmse"] = _nanmean(np.concatenate(per_fold["rmse"][k]))
             record["directional_error"] = _nanmean(np.concatenate(per_fold["de"][k]))
-        record["r2"] = _pooled_r2(p, o)
-        record["step_directional_error"] = _nanmean(_cosine_error(p, o))
+        record["r2"] = velocity_r2(p, o)
+        record["step_directional_error"] = _nanmean(directional_error(p, o))
         fold_rows.append(record)
     return _Evaluation(pd.DataFrame(fold_rows), pd.DataFrame(individual_rows))
 
@@ -1011,11 +955,9 @@ def bootstrap_coefficients(
 
 
 def _rollout_values(estimator: ForceModel, X: Any, which: str) -> np.ndarray:
-    data = as_trajectory_set(X)
-    everything = (np.zeros(0, dtype=np.intp), np.arange(len(data)))
-    held, held_data, _ = _held_out_model([estimator], data, [everything])
+    rollouts = simulate_models({"estimator": estimator}, as_trajectory_set(X), roll="fitted")
     values = []
-    for ro in [] if held is None else held.simulate(held_data):
+    for ro in rollouts["estimator"]:
         if which == "rmse":
             values.append(ro.rmse()[ro.rolled])
         else:

@@ -75,7 +75,7 @@ import math
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -93,7 +93,7 @@ from forcefit.datasets import HAREM_SEED, load_harem
 from forcefit.library import ForceLibrary
 from forcefit.library import harem as harem_library
 from forcefit.metrics import directional_error
-from forcefit.model import ForceModel, Rollout
+from forcefit.model import ForceModel, Rollout, simulate_models
 from forcefit.preprocess import lowpass as butterworth
 from forcefit.synthetic import HaremTruth
 from forcefit.synthetic import harem as synthetic_harem
@@ -432,12 +432,11 @@ def evaluate(
 ) -> dict[str, Evaluation]:
     """Roll fitted models over ``data`` and measure their errors.
 
-    Each model rolls the mares that move in an instance and have coefficients
-    (:meth:`ForceModel.simulate`), the others replayed from the data. All models are rolled in
-    one batched simulation (each gets its own copy of every instance), so they must share the
-    target and the moving thresholds, and one model's library must hold every term of the
-    others: a model with fewer terms (an ablation) is rolled in that library with the
-    coefficient 0 for the terms it lacks.
+    Each model rolls the mares that move in an instance and have coefficients, the others
+    replayed from the data. All models are rolled in one batched simulation
+    (:func:`forcefit.model.simulate_models`), so they must share the target and the moving
+    thresholds, and one model's library must hold every term of the others: a model with fewer
+    terms (an ablation) is rolled in that library with the coefficient 0 for the terms it lacks.
 
     Parameters
     ----------
@@ -455,64 +454,36 @@ def evaluate(
     names = list(models)
     if not names:
         raise ValueError("models must name at least one fitted model")
-    first = models[names[0]]
-    library = _common_library(models)
-    everyone = [(t.instance, i) for t in data for i in t.follower_ids]
-    # every model gets a copy of every instance, labelled "<label>#<m>" (injective: the
-    # label is everything before the last "#")
-    batch = []
-    tables = []
-    for m, name in enumerate(names):
-        rename = {t.instance: f"{t.instance}#{m}" for t in data}
-        batch.extend(t.replace(instance=rename[t.instance]) for t in data)
-        tables.append(per_instance(models[name], everyone, rename=rename, terms=library.names))
-    batch_set = TrajectorySet(batch)
     alone = set(names) if one_mode is True else set() if one_mode is False else set(one_mode)
     unknown = alone - set(names)
     if unknown:
         raise ValueError(f"one_mode names unknown models {sorted(unknown)}; the models are {names}")
-
-    def combined(which: Sequence[int]) -> ForceModel:
-        return ForceModel.from_coefficients(
-            pd.concat([tables[m] for m in which], ignore_index=True),
-            library=library,
-            target=first.target,
-            reference=first.reference,
-            min_speed=first.min_speed,
-            min_displacement=first.min_displacement,
-        )
-
-    rolled = combined(range(len(names)))
-    rollouts = rolled.simulate(batch_set, mode="together")
-    predicted = rolled.predict_velocity(batch_set)
-    one = {}
+    together = simulate_models(models, data, predict=True)
+    one: dict[str, list[Rollout]] = {}
     if alone:
-        picked = [m for m, name in enumerate(names) if name in alone]
-        # instances of the other models have no coefficients and are not rolled: drop them
-        subset = TrajectorySet([batch[m * len(data) + b] for m in picked for b in range(len(data))])
-        one = {r.instance: r for r in combined(picked).simulate(subset, mode="one")}
+        # each mare alone, in the library the batch above rolled every model in
+        library = max((models[name].library_ for name in names), key=len)
+        picked = {name: models[name] for name in names if name in alone}
+        one = simulate_models(picked, data, mode="one", library=library)
     results = {}
-    for m, name in enumerate(names):
+    for name in names:
         records = []
         roll_chunks, step_chunks = [], []
-        model_rollouts = []
-        for b, traj in enumerate(data):
-            k = m * len(data) + b
-            rollout = rollouts[k]
+        for b, rollout in enumerate(together[name]):
             roll = rollout.directional_error()
             step = directional_error(
-                predicted[k], rollout.observed_velocity, rollout.moving & rollout.rolled
+                rollout.predicted_velocity,
+                rollout.observed_velocity,
+                rollout.moving & rollout.rolled,
             )
             rmse = rollout.rmse()
-            alone_rollout = one.get(rollout.instance)
-            rmse_one = np.full_like(rmse, np.nan) if alone_rollout is None else alone_rollout.rmse()
+            rmse_one = one[name][b].rmse() if name in one else np.full_like(rmse, np.nan)
             roll_chunks.append(roll.ravel())
             step_chunks.append(step.ravel())
-            model_rollouts.append(replace(rollout, instance=traj.instance))
             records.extend(
                 {
                     "model": name,
-                    "instance": traj.instance,
+                    "instance": rollout.instance,
                     "individual": rollout.ids[n],
                     "rmse": float(rmse[n]),
                     "rmse_one": float(rmse_one[n]),
@@ -528,7 +499,7 @@ def evaluate(
         results[name] = Evaluation(
             name=name,
             model=models[name],
-            rollouts=model_rollouts,
+            rollouts=together[name],
             errors=errors,
             directional_error_rollout=_finite_mean(np.concatenate(roll_chunks)),
             directional_error_one_step=_finite_mean(np.concatenate(step_chunks)),
