@@ -106,7 +106,7 @@ class Trajectories:
         Length unit of ``positions``: ``"BL"`` (body lengths), ``"px"``, ``"m"``, ...
     body_length : float, optional
         Length of one body length in ``units``; None when ``units == "BL"`` or when unknown.
-    reading : iterable of ReadNote, optional
+    reading : iterable of ReadNote, or a reading table, optional
         What reading the instance from a file did (the readers give it; see :attr:`reading`).
 
     Attributes
@@ -150,7 +150,7 @@ class Trajectories:
         instance: Any = "0",
         units: str = "BL",
         body_length: float | None = None,
-        reading: Iterable[ReadNote] = (),
+        reading: Iterable[ReadNote] | pd.DataFrame = (),
     ) -> None:
         array = check_positions(positions)
         fps_value = check_fps(fps)
@@ -169,6 +169,8 @@ class Trajectories:
                 f"{int(infinite.any(axis=2).sum())} infinite positions, the first at frame "
                 f"{frame}, agent {labels[agent]!r}"
             )
+        if isinstance(reading, pd.DataFrame):  # a reading table, as .reading gives it
+            reading = [ReadNote(**row) for row in reading.to_dict(orient="records")]
         notes = tuple(reading)
         for note in notes:
             if not isinstance(note, ReadNote):

@@ -771,6 +771,7 @@ def test_the_record_survives_copies_and_is_not_part_of_equality(tmp_path):
     for copy in copies:
         assert copy.reading.equals(traj.reading)
     assert traj == traj.replace(reading=())
+    assert traj.replace(reading=()).replace(reading=traj.reading).reading.equals(traj.reading)
     pieces = TrajectorySet([traj, traj.replace(instance="1/1")])
     assert len(pieces.reading) == 1  # one note, though two pieces carry it
     with pytest.raises(TypeError, match="reading must hold ReadNote records"):
