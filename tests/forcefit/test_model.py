@@ -4,8 +4,9 @@ import pytest
 from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 
-from forcefit.library import ForceLibrary, harem
-from forcefit.model import ForceModel
+from forcefit.data import TrajectorySet
+from forcefit.library import ForceLibrary, harem, instance_frames
+from forcefit.model import ForceModel, simulate_models
 from forcefit.regressors import NonNegativeRidge
 from forcefit.synthetic import harem as synthetic_harem
 from forcefit.terms import HerderRepulsion, Inertia
@@ -158,3 +159,88 @@ def test_the_fitted_model_keeps_what_reading_left_out(tmp_path):
     assert model.reading_[["instance", "id", "rows"]].values.tolist() == [["1", "mare2", 50]]
     assert ForceModel(grouping="shared").fit_design(model.design(gappy)).reading_.empty
     assert ForceModel.from_coefficients(model.coefficients_).reading_.empty
+
+
+# -- many models rolled in one batch ----------------------------------------------------------
+@pytest.fixture(scope="module")
+def three_instances():
+    return synthetic_harem(n_instances=3, seed=5, durations=[5.0, 6.0, 5.0])
+
+
+def test_simulate_models_gives_every_model_its_own_rollouts(three_instances):
+    data, truth = three_instances
+    shared = ForceModel(library=truth.library, grouping="shared").fit(data)
+    specific = ForceModel(library=truth.library, grouping="specific").fit(data)
+    batched = simulate_models({"shared": shared, "specific": specific}, data, predict=True)
+    for name, model in (("shared", shared), ("specific", specific)):
+        assert [r.instance for r in batched[name]] == [t.instance for t in data]
+        own = model.simulate(data)
+        for ours, theirs, p in zip(batched[name], own, model.predict_velocity(data), strict=True):
+            np.testing.assert_array_equal(ours.simulated, theirs.simulated)
+            np.testing.assert_array_equal(ours.rolled, theirs.rolled)
+            np.testing.assert_array_equal(ours.predicted_velocity, p)
+            assert theirs.predicted_velocity is None
+    alone = simulate_models({"shared": shared}, data, mode="one")["shared"]
+    for ours, theirs in zip(alone, shared.simulate(data, mode="one"), strict=True):
+        np.testing.assert_array_equal(ours.simulated, theirs.simulated)
+    # a model with fewer terms is rolled in the larger library with a zero coefficient
+    reduced = ForceModel(library=truth.library.without("attraction"), grouping="shared").fit(data)
+    together = simulate_models({"shared": shared, "reduced": reduced}, data)["reduced"]
+    for ours, theirs in zip(together, reduced.simulate(data), strict=True):
+        np.testing.assert_allclose(ours.simulated, theirs.simulated, rtol=1e-9, atol=1e-9)
+
+
+def test_simulate_models_rolls_each_model_on_its_own_data(three_instances):
+    data, truth = three_instances
+    first = ForceModel(library=truth.library, grouping="shared").fit(TrajectorySet([data[0], data[1]]))
+    second = ForceModel(library=truth.library, grouping="shared").fit(TrajectorySet([data[2]]))
+    held = {"first": TrajectorySet([data[2]]), "second": TrajectorySet([data[0], data[1]])}
+    out = simulate_models({"first": first, "second": second}, held)
+    assert [r.instance for r in out["second"]] == [data[0].instance, data[1].instance]
+    np.testing.assert_array_equal(out["first"][0].simulated, first.simulate(data[2])[0].simulated)
+    with pytest.raises(ValueError, match=r"missing \['second'\], unknown \['third'\]"):
+        simulate_models({"first": first, "second": second}, {"first": data, "third": data})
+
+
+def test_roll_fitted_replays_a_follower_without_a_frame_that_would_be_fitted(three_instances):
+    data, truth = three_instances
+    traj = data[0]
+    speeds = traj.speeds()[1:-1][:, list(traj.followers)]
+    fastest = np.nanmax(speeds, axis=0)
+    frames = instance_frames(traj)
+    slow = int(np.argmin(np.where(frames.moving_individuals, fastest, np.inf)))
+    # with min_speed above its top speed the follower still moves 2 BL but has no fitted frame
+    threshold = float(fastest[slow]) * 1.001
+    assert (fastest[frames.moving_individuals] > threshold).sum() >= 2
+    shared = ForceModel(library=truth.library, grouping="shared").fit(data)
+    loaded = ForceModel.from_coefficients(
+        shared.coefficients_, library=truth.library, min_speed=threshold
+    )
+    moving = simulate_models({"m": loaded}, traj)["m"][0]
+    fitted = simulate_models({"m": loaded}, traj, roll="fitted")["m"][0]
+    assert moving.rolled[slow] and not fitted.rolled[slow]
+    has_frame = instance_frames(traj, min_speed=threshold).fit_mask.any(axis=0)
+    np.testing.assert_array_equal(fitted.rolled, moving.rolled & has_frame)
+    np.testing.assert_array_equal(fitted.simulated[:, slow], fitted.observed[:, slow])
+
+
+def test_simulate_models_refuses_what_it_cannot_batch(three_instances):
+    data, truth = three_instances
+    soft = ForceModel(library=truth.library, grouping="shared").fit(data)
+    hard = ForceModel(library=harem(width=0.0), grouping="shared").fit(data)
+    with pytest.raises(ValueError, match="which the library of model 'soft' lacks"):
+        simulate_models({"soft": soft, "hard": hard}, data)
+    with pytest.raises(ValueError, match="which library lacks"):
+        simulate_models({"soft": soft}, data, library=harem(width=0.0))
+    wider = ForceModel(library=truth.library, grouping="shared", min_displacement=1.0).fit(data)
+    with pytest.raises(ValueError, match=r"models 'soft' and 'wider' differ in min_displacement"):
+        simulate_models({"soft": soft, "wider": wider}, data)
+    specific = ForceModel(library=truth.library, grouping="specific").fit(data[0])
+    with pytest.raises(ValueError, match="nothing to simulate"):
+        simulate_models({"specific": specific}, data[1])
+    with pytest.raises(ValueError, match="models must be a non-empty mapping"):
+        simulate_models({}, data)
+    with pytest.raises(ValueError, match="roll must be 'moving' or 'fitted', got 'all'"):
+        simulate_models({"soft": soft}, data, roll="all")
+    with pytest.raises(NotFittedError):
+        simulate_models({"soft": ForceModel()}, data)
