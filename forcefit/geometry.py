@@ -336,9 +336,13 @@ class ArrayVector(Vector):
         return ArrayVector(-self.array)
 
     def __mul__(self, other: Any) -> ArrayVector:
+        if isinstance(other, float) and other == 1.0:
+            return self
         return ArrayVector(self.array * self._scalar(other))
 
     def __rmul__(self, other: Any) -> ArrayVector:
+        if isinstance(other, float) and other == 1.0:
+            return self
         return ArrayVector(self._scalar(other) * self.array)
 
     def __truediv__(self, other: Any) -> ArrayVector:
@@ -580,6 +584,8 @@ class ArrayNeighbours(Neighbours):
     def sum(self, values: Any) -> Any:
         if isinstance(values, ArrayVector):
             return ArrayVector(self.pairs.sum_per_agent(values.array))
+        if isinstance(values, float) and values == 1.0:
+            return self.pairs.count_per_agent().astype(float)
         return self.pairs.sum_per_agent(np.broadcast_to(np.asarray(values, dtype=float), (len(self.pairs),)))
 
 
@@ -598,6 +604,8 @@ class ArrayGeometry(Geometry):
     def __init__(self, scene: Scene, term: str = "term") -> None:
         super().__init__(term)
         self._scene = scene
+        # id of a neighbour search's distance array -> (its reach, the array)
+        self._searched: dict[int, tuple[float, np.ndarray]] = {}
 
     @property
     def scene(self) -> Scene:
@@ -631,7 +639,9 @@ class ArrayGeometry(Geometry):
         return ArrayVector(_local_centre_with_gaps(positions, scene.present, k))
 
     def neighbours(self, reach: float) -> ArrayNeighbours:
-        return ArrayNeighbours(self._scene.pairs(float(reach)), self._scene, self.term)
+        pairs = self._scene.pairs(float(reach))
+        self._searched[id(pairs.distance)] = (pairs.radius, pairs.distance)
+        return ArrayNeighbours(pairs, self._scene, self.term)
 
     def nearest_moving(self, reach: float) -> tuple[np.ndarray, ArrayVector]:
         scene = self._scene
@@ -662,8 +672,13 @@ class ArrayGeometry(Geometry):
             return ArrayVector(direction)
         return ArrayVector(ArrayVector._scalar(scale) * direction)
 
-    def gate(self, distance: Any, radius: Any, width: float) -> np.ndarray:
-        return zone_gate(distance, float(radius), float(width))
+    def gate(self, distance: Any, radius: Any, width: float) -> Any:
+        radius, width = float(radius), float(width)
+        if width == 0.0:
+            searched = self._searched.get(id(distance))
+            if searched is not None and searched[1] is distance and radius >= searched[0]:
+                return 1.0  # a hard zone that holds every pair of the search: no weights needed
+        return zone_gate(distance, radius, width)
 
     def vector(self, x: Any, y: Any) -> ArrayVector:
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))

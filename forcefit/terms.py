@@ -133,15 +133,18 @@ class ForceTerm:
     # -- parameters ---------------------------------------------------------------------------
     @classmethod
     def _param_names(cls) -> list[str]:
-        signature = inspect.signature(cls.__init__)
-        names = []
-        for p in signature.parameters.values():
-            if p.name == "self":
-                continue
-            if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-                raise TypeError(f"{cls.__name__}.__init__ must list its parameters explicitly")
-            names.append(p.name)
-        return names
+        names = cls.__dict__.get("_param_names_cache")
+        if names is None:
+            signature = inspect.signature(cls.__init__)
+            names = []
+            for p in signature.parameters.values():
+                if p.name == "self":
+                    continue
+                if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+                    raise TypeError(f"{cls.__name__}.__init__ must list its parameters explicitly")
+                names.append(p.name)
+            cls._param_names_cache = tuple(names)  # a class's signature does not change
+        return list(names)
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
         """The constructor arguments, by name (scikit-learn's convention)."""
