@@ -65,6 +65,7 @@ nav:
           - api/forcefit/index.md
           - forcefit.data: api/forcefit/data.md
           - forcefit.preprocess: api/forcefit/preprocess.md
+          - forcefit.geometry: api/forcefit/geometry.md
           - forcefit.terms: api/forcefit/terms.md
           - forcefit.neighbours: api/forcefit/neighbours.md
           - forcefit.library: api/forcefit/library.md
