@@ -32,15 +32,14 @@ model's own rates.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -50,89 +49,62 @@ from dogsim.env import HerdingConfig
 from dogsim.evaluate import wilson_interval
 from dogsim.runner import run as run_episodes
 from dogsim.shepherd import HeuristicDog
-from studies._common import log, read_cell, run_cells, write_json_atomically, write_summary
+from studies._common import (
+    Result,
+    StudyConfig,
+    StudyDefinition,
+    at_most,
+    non_negative_int,
+    positive_int,
+    positive_ints,
+    read_cell,
+    run_cells,
+    setting,
+    start,
+    write_json_atomically,
+    write_summary,
+)
 
 #: the flock sizes of the thesis's generalisation experiments (section 3.4.1)
 THESIS_SIZES = (5, 25, 50, 100, 150)
 
 
 @dataclass(frozen=True)
-class HeuristicConfig:
-    """Settings of the heuristic study.
+class HeuristicConfig(StudyConfig):
+    """Settings of the heuristic study (each field's help is its option's in ``--help``).
 
     Parameters
     ----------
-    out : str or Path, default "results/heuristic"
-        Directory for the table, figure and summary (created).
     flock_sizes : tuple of int, default (5, 25, 50, 100, 150)
+        Numbers of sheep N, one cell each (``--sizes``).
     n_episodes : int, default 125
+        Seeded episodes per flock size; quick mode runs at most 25 (``--episodes``).
     seed : int, default 0
+        Root seed of the episodes.
     time_limits : tuple of int, default (500, 1500)
-        Success is counted within each; the episodes run to the longest.
-    quick : bool, default False
-        At most 25 episodes per flock size, for tests and demonstrations.
-    n_jobs : int, default 1
-        joblib workers over the flock sizes (the results do not depend on it).
-    verbose : bool, default True
-        Print progress.
+        Success is counted within each; the episodes run to the longest (``--limits``).
+    out, quick, n_jobs, verbose
+        As in :class:`~studies._common.StudyConfig` (``out`` default ``results/heuristic``);
+        the ``n_jobs`` workers run the flock sizes.
     """
 
-    out: str | Path = "results/heuristic"
-    flock_sizes: tuple[int, ...] = THESIS_SIZES
-    n_episodes: int = 125
-    seed: int = 0
-    time_limits: tuple[int, ...] = (500, 1500)
-    quick: bool = False
-    n_jobs: int = 1
-    verbose: bool = True
+    study: ClassVar[str] = "heuristic"
 
-    def effective(self) -> HeuristicConfig:
-        """The settings actually run (``quick`` applied), checked."""
-        self.validate()
-        if not self.quick:
-            return self
-        return replace(self, n_episodes=min(self.n_episodes, 25), quick=False)
-
-    def validate(self) -> None:
-        """Raise ValueError naming the setting that is out of range."""
-        for name, values in (("flock_sizes", self.flock_sizes), ("time_limits", self.time_limits)):
-            if not values or any(isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1 for v in values):
-                raise ValueError(f"{name} must be a non-empty sequence of positive integers, got {values!r}")
-        if isinstance(self.n_episodes, bool) or not isinstance(self.n_episodes, int) or self.n_episodes < 1:
-            raise ValueError(f"n_episodes must be a positive integer, got {self.n_episodes!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        if isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, int) or self.n_jobs == 0:
-            raise ValueError(f"n_jobs must be a non-zero integer, got {self.n_jobs!r}")
+    flock_sizes: tuple[int, ...] = setting(
+        THESIS_SIZES, option="--sizes", metavar="N", check=positive_ints, help="flock sizes N, one cell each"
+    )
+    n_episodes: int = setting(
+        125, option="--episodes", quick=at_most(25), check=positive_int, help="seeded episodes per flock size"
+    )
+    seed: int = setting(0, check=non_negative_int, help="root seed of the episodes")
+    time_limits: tuple[int, ...] = setting(
+        (500, 1500), option="--limits", metavar="STEPS", check=positive_ints,
+        help="success is counted within each time limit; the episodes run to the longest",
+    )
 
 
-@dataclass
-class HeuristicResult:
-    """What :func:`run` produced.
-
-    Attributes
-    ----------
-    config : HeuristicConfig
-        The settings run (``quick`` applied).
-    out : Path
-    tables : dict of str to DataFrame
-        ``"success"``: one row per (n_sheep, time_limit).
-    figures : dict of str to Path
-    summary : dict
-        The content of ``summary.json``.
-    seconds : float
-    """
-
-    config: HeuristicConfig
-    out: Path
-    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
-    figures: dict[str, Path] = field(default_factory=dict)
-    summary: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0
-
-
-def _log(config: HeuristicConfig, message: str) -> None:
-    log("heuristic", config.verbose, message)
+#: the result of :func:`run` (the common :class:`studies._common.Result`)
+HeuristicResult = Result
 
 
 def _cell(config: HeuristicConfig, n_sheep: int, cells: Path) -> dict[str, Any]:
@@ -158,7 +130,7 @@ def _cell(config: HeuristicConfig, n_sheep: int, cells: Path) -> dict[str, Any]:
         now = time.perf_counter()
         if now - last[0] > 5.0:
             last[0] = now
-            _log(config, f"N={n_sheep}: step {step}/{horizon}, {running} episodes still running")
+            config.log(f"N={n_sheep}: step {step}/{horizon}, {running} episodes still running")
 
     result = run_episodes(HeuristicDog(), n_sheep, config.n_episodes, config.seed, config=task, progress=progress)
     cell = {
@@ -268,18 +240,16 @@ def _markdown(table: pd.DataFrame, figure: str, config: HeuristicConfig) -> str:
     return "\n".join(lines)
 
 
-def run(config: HeuristicConfig | None = None) -> HeuristicResult:
+def run(config: HeuristicConfig | None = None) -> Result:
     """Run the study (see the module docstring) and write its files.
 
     Returns
     -------
-    HeuristicResult
+    Result
+        Tables ``"success"`` (one row per flock size and time limit); figures ``"success"``.
     """
-    started = time.perf_counter()
-    config = (HeuristicConfig() if config is None else config).effective()
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    _log(config, f"flock sizes {list(config.flock_sizes)}, {config.n_episodes} episodes, seed {config.seed}")
+    config, out, clock = start(HeuristicConfig, config)
+    config.log(f"flock sizes {list(config.flock_sizes)}, {config.n_episodes} episodes, seed {config.seed}")
     records = run_cells(
         "heuristic", _cell, [(config, int(n), out / "cells") for n in config.flock_sizes], config.n_jobs,
         config.verbose, "episodes per flock size",
@@ -292,9 +262,9 @@ def run(config: HeuristicConfig | None = None) -> HeuristicResult:
     figure = success_figure(table)
     figure_path = out / "success.png"
     figure.savefig(figure_path, dpi=120)
-    seconds = time.perf_counter() - started
+    seconds = clock()
     summary = {
-        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()},
+        "config": config.record(),
         "task": HerdingConfig(max_steps=max(config.time_limits)).to_dict(),
         "interval": "95% Wilson score",
         "median_steps": "over the successful episodes",
@@ -306,57 +276,34 @@ def run(config: HeuristicConfig | None = None) -> HeuristicResult:
     (out / "report.md").write_text(_markdown(table, figure_path.name, config))
     if config.verbose:
         print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
-    _log(config, f"done in {seconds:.1f} s; files in {out}")
-    return HeuristicResult(config, out, {"success": table}, {"success": figure_path}, summary, seconds)
+    config.log(f"done in {seconds:.1f} s; files in {out}")
+    return Result(config, out, {"success": table}, {"success": figure_path}, summary, seconds)
 
 
-def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> HeuristicResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "heuristic"``."""
-    return run(HeuristicConfig(out=Path(out) / "heuristic", quick=quick, n_jobs=n_jobs, verbose=verbose))
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The combined report's row: the success rates within the thesis's 500 steps (when run)."""
+    limits = {r["time_limit"] for r in summary["rows"]}
+    limit = 500 if 500 in limits else min(limits)
+    rows = [r for r in summary["rows"] if r["time_limit"] == limit]
+    ours = ", ".join(f"N={r['n_sheep']}: {r['success_rate']:.2f}" for r in rows)
+    return [(f"heuristic dog, success within {limit} steps", "succeeds (Strömbom et al. 2014)", ours)]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m studies.heuristic",
-        description="Success rate and steps to goal of the heuristic dog across flock sizes.",
-    )
-    parser.add_argument("--out", default="results/heuristic", metavar="DIR")
-    parser.add_argument("--quick", action="store_true", help="at most 25 episodes per flock size")
-    parser.add_argument("--sizes", type=int, nargs="+", default=list(THESIS_SIZES), metavar="N")
-    parser.add_argument("--episodes", type=int, default=125)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--limits", type=int, nargs="+", default=[500, 1500], metavar="STEPS")
-    parser.add_argument("--n-jobs", type=int, default=1, help="joblib workers over the flock sizes (1)")
-    parser.add_argument("--quiet", action="store_true", help="do not print progress")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on refused input)."""
-    args = build_parser().parse_args(argv)
-    config = HeuristicConfig(
-        out=args.out,
-        flock_sizes=tuple(args.sizes),
-        n_episodes=args.episodes,
-        seed=args.seed,
-        time_limits=tuple(args.limits),
-        quick=args.quick,
-        n_jobs=args.n_jobs,
-        verbose=not args.quiet,
-    )
-    try:
-        run(config)
-    except ValueError as error:
-        print(f"studies.heuristic: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+#: the study's definition: its command line and ``python -m studies reproduce`` entry
+STUDY = StudyDefinition(
+    HeuristicConfig, run, headline_rows,
+    description="Success rate and steps to goal of the heuristic dog across flock sizes.",
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
 
 
 __all__ = [
+    "STUDY",
     "THESIS_SIZES",
     "HeuristicConfig",
     "HeuristicResult",
-    "build_parser",
+    "headline_rows",
     "main",
     "reproduce",
     "run",

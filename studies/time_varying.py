@@ -40,7 +40,6 @@ Files in ``--out`` (default ``results/time_varying``):
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -48,9 +47,9 @@ import statistics
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -59,7 +58,21 @@ from matplotlib.figure import Figure
 from forcefit.library import harem as harem_library
 from forcefit.regressors import NonNegativeLeastSquares, TimeVaryingCoefficients
 from forcefit.synthetic import DEFAULT_COEFFICIENTS, CoefficientChange, harem
-from studies._common import log, read_cell, run_cells, write_json_atomically, write_summary
+from studies._common import (
+    Mode,
+    Result,
+    StudyConfig,
+    StudyDefinition,
+    first,
+    non_negative_ints,
+    positive_number,
+    read_cell,
+    run_cells,
+    setting,
+    start,
+    write_json_atomically,
+    write_summary,
+)
 
 #: the harem's terms, in library order
 TERMS = (
@@ -121,10 +134,8 @@ def benchmark_problem(
     }
 
 
-#: fixed penalty weights of the benchmark problem (noise 0.3): the estimator's own
-#: cross-validation on 2,000-frame problems of the same kind (seeds 1 and 2) chose 5.3 and 7.9
-#: for TV (lowest error; 14 and 21 by the one-standard-error rule) and 405 and 411 for l2 (one
-#: standard error; the lowest error picked 405 and 70)
+#: fixed penalty weights of the benchmark problem (noise 0.3), near what the estimator's own
+#: cross-validation chooses on problems of the same kind (the study page has the choices)
 BENCHMARK_ALPHAS = {"tv": 6.0, "l2": 400.0}
 
 
@@ -276,54 +287,45 @@ def benchmark_table(result: dict[str, Any]) -> str:
 # ----------------------------------------------------------------------------------------------
 
 
+#: the mares of the synthetic harem, one of which changes
+MARES = tuple(f"mare{m + 1}" for m in range(len(DEFAULT_COEFFICIENTS)))
+
+
 @dataclass(frozen=True)
-class TimeVaryingConfig:
-    """Settings of the change-point demonstration.
+class TimeVaryingConfig(StudyConfig):
+    """Settings of the change-point demonstration (each field's help is its option's in ``--help``).
 
     Parameters
     ----------
-    out : str or Path, default "results/time_varying"
     seeds : tuple of int, default (0, 1, ..., 9)
-        One harem instance per seed; the first is drawn.
+        One harem instance per seed; the first is drawn. Quick mode runs the first three.
     duration : float, default 20.0
         Length of the instance (s).
     change_at : float, default 10.0
-        Time of the change (s).
+        Time of the change (s), inside the instance.
     individual : str, default "mare2"
+        The mare that changes.
     factors : tuple of float, default (0.5, 1, 1, 1, 1, 1)
         Her coefficients after the change, as multiples of her defaults (library order).
     fps : float, default 30.0
-    quick : bool, default False
-        Three seeds, for tests and demonstrations.
-    n_jobs : int, default 1
-        joblib workers over the seeds (the results do not depend on it).
-    verbose : bool, default True
+    out, quick, n_jobs, verbose
+        As in :class:`~studies._common.StudyConfig`; the ``n_jobs`` workers run the seeds.
     """
 
-    out: str | Path = "results/time_varying"
-    seeds: tuple[int, ...] = tuple(range(10))
-    duration: float = 20.0
-    change_at: float = 10.0
-    individual: str = "mare2"
-    factors: tuple[float, ...] = (0.5, 1.0, 1.0, 1.0, 1.0, 1.0)
-    fps: float = 30.0
-    quick: bool = False
-    n_jobs: int = 1
-    verbose: bool = True
+    study: ClassVar[str] = "time_varying"
 
-    def effective(self) -> TimeVaryingConfig:
-        """The settings actually run (``quick`` applied), checked."""
-        self.validate()
-        if not self.quick:
-            return self
-        return replace(self, seeds=self.seeds[:3], quick=False)
+    seeds: tuple[int, ...] = setting(tuple(range(10)), quick=first(3), metavar="SEED", check=non_negative_ints,
+                                     help="one harem instance per seed; the first is drawn")
+    duration: float = setting(20.0, metavar="S", check=positive_number, help="length of the instance, seconds")
+    change_at: float = setting(10.0, metavar="S", help="time of the change, seconds")
+    individual: str = setting("mare2", choices=MARES, help="the mare that changes")
+    factors: tuple[float, ...] = setting(
+        (0.5, 1.0, 1.0, 1.0, 1.0, 1.0), metavar="F",
+        help=f"her coefficients after the change, as multiples of her defaults ({', '.join(TERMS)})",
+    )
+    fps: float = setting(30.0, check=positive_number, help="frame rate")
 
-    def validate(self) -> None:
-        """Raise ValueError naming the setting that is out of range."""
-        if not self.seeds or any(
-            isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 0 for s in self.seeds
-        ):
-            raise ValueError(f"seeds must be non-negative integers, got {self.seeds!r}")
+    def check(self) -> None:
         if not 0 < self.change_at < self.duration:
             raise ValueError(
                 f"change_at must lie inside the instance (0, {self.duration}), got {self.change_at}"
@@ -335,39 +337,10 @@ class TimeVaryingConfig:
                 f"factors must be {len(TERMS)} non-negative numbers (one per term), got "
                 f"{self.factors!r}"
             )
-        ids = [f"mare{m + 1}" for m in range(len(DEFAULT_COEFFICIENTS))]
-        if self.individual not in ids:
-            raise ValueError(f"individual must be one of {ids}, got {self.individual!r}")
-        if isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, int) or self.n_jobs == 0:
-            raise ValueError(f"n_jobs must be a non-zero integer, got {self.n_jobs!r}")
 
 
-@dataclass
-class TimeVaryingResult:
-    """What :func:`run` produced.
-
-    Attributes
-    ----------
-    config : TimeVaryingConfig
-    out : Path
-    tables : dict of str to DataFrame
-        ``"detections"`` (one row per seed), ``"paths"`` (the first seed's paths, long form).
-    figures : dict of str to Path
-    summary : dict
-        The content of ``summary.json``.
-    seconds : float
-    """
-
-    config: TimeVaryingConfig
-    out: Path
-    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
-    figures: dict[str, Path] = field(default_factory=dict)
-    summary: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0
-
-
-def _log(config: TimeVaryingConfig, message: str) -> None:
-    log("time_varying", config.verbose, message)
+#: the result of :func:`run` (the common :class:`studies._common.Result`)
+TimeVaryingResult = Result
 
 
 def change_scenario(config: TimeVaryingConfig, seed: int) -> dict[str, Any]:
@@ -612,19 +585,17 @@ def _markdown(table: pd.DataFrame, figure: str, config: TimeVaryingConfig) -> st
     return "\n".join(lines)
 
 
-def run(config: TimeVaryingConfig | None = None) -> TimeVaryingResult:
+def run(config: TimeVaryingConfig | None = None) -> Result:
     """Run the change-point demonstration (see the module docstring) and write its files.
 
     Returns
     -------
-    TimeVaryingResult
+    Result
+        Tables ``"detections"`` (one row per seed) and ``"paths"`` (the first seed's paths, long
+        form); figures ``"paths"``.
     """
-    started = time.perf_counter()
-    config = (TimeVaryingConfig() if config is None else config).effective()
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    _log(
-        config,
+    config, out, clock = start(TimeVaryingConfig, config)
+    config.log(
         f"{len(config.seeds)} seeds; {config.individual} x {list(config.factors)} at "
         f"{config.change_at:g} s of {config.duration:g} s",
     )
@@ -642,11 +613,11 @@ def run(config: TimeVaryingConfig | None = None) -> TimeVaryingResult:
     paths.to_csv(out / "paths.csv", index=False)
     figure_path = out / "paths.png"
     paths_figure(first).savefig(figure_path, dpi=120)
-    seconds = time.perf_counter() - started
+    seconds = clock()
     head = table.iloc[0]
     errors = table["error_s"].abs()
     summary = {
-        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()},
+        "config": config.record(),
         "estimator": repr(TimeVaryingCoefficients()),
         "true_change_s": float(head["true_change_s"]),
         "detected_change_s": float(head["detected_change_s"]),
@@ -662,81 +633,66 @@ def run(config: TimeVaryingConfig | None = None) -> TimeVaryingResult:
     (out / "report.md").write_text(_markdown(table, figure_path.name, config))
     if config.verbose:
         print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
-    _log(config, f"done in {seconds:.1f} s; files in {out}")
-    return TimeVaryingResult(
+    config.log(f"done in {seconds:.1f} s; files in {out}")
+    return Result(
         config, out, {"detections": table, "paths": paths}, {"paths": figure_path}, summary, seconds
     )
 
 
-def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> TimeVaryingResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "time_varying"``."""
-    return run(TimeVaryingConfig(out=Path(out) / "time_varying", quick=quick, n_jobs=n_jobs, verbose=verbose))
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The combined report's row: how far from the true change the detected ones are."""
+    return [("change point recovered (max error over seeds, s)", "not in the thesis",
+             f"{summary['max_abs_change_error_s']:.3f} ({summary['seeds_within_0.5_s']} of "
+             f"{len(summary['rows'])} seeds within 0.5 s)")]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m studies.time_varying",
-        description="Change-point recovery with time-varying coefficients, and their benchmark.",
+@dataclass(frozen=True)
+class BenchmarkSettings:
+    """Settings of ``python -m studies.time_varying --benchmark`` (:func:`benchmark_time_varying`)."""
+
+    as_json: bool = setting(False, option="--json", help="print the benchmark as JSON")
+    frames: int = setting(10_000, metavar="T", help="frames T of the problem, two rows each")
+    terms: int = setting(6, metavar="K", help="terms K")
+    runs: int = setting(3, help="timed fits after the warm-up; the median is reported")
+    seed: int = setting(0, help="seed of the benchmark problem")
+    methods: tuple[str, ...] = setting(("clarabel", "cvxpy"), choices=("clarabel", "cvxpy"), help="solvers timed")
+    penalties: tuple[str, ...] = setting(("tv", "l2"), choices=("tv", "l2"), help="penalties timed")
+
+
+def _benchmark(settings: BenchmarkSettings, config: TimeVaryingConfig) -> None:
+    result = benchmark_time_varying(
+        settings.frames, settings.terms, settings.seed, runs=settings.runs, penalties=settings.penalties,
+        methods=settings.methods, progress=config.verbose,
     )
-    parser.add_argument("--out", default="results/time_varying", metavar="DIR")
-    parser.add_argument("--quick", action="store_true", help="three seeds")
-    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(10)), metavar="SEED")
-    parser.add_argument("--n-jobs", type=int, default=1, help="joblib workers over the seeds (1)")
-    parser.add_argument("--quiet", action="store_true", help="do not print progress")
-    bench = parser.add_argument_group("benchmark")
-    bench.add_argument("--benchmark", action="store_true", help="time the fit instead")
-    bench.add_argument("--json", action="store_true", help="print the benchmark as JSON")
-    bench.add_argument("--frames", type=int, default=10_000, metavar="T")
-    bench.add_argument("--terms", type=int, default=6, metavar="K")
-    bench.add_argument("--runs", type=int, default=3)
-    bench.add_argument("--seed", type=int, default=0, help="seed of the benchmark problem")
-    bench.add_argument(
-        "--methods", nargs="+", default=["clarabel", "cvxpy"], choices=["clarabel", "cvxpy"]
-    )
-    bench.add_argument("--penalties", nargs="+", default=["tv", "l2"], choices=["tv", "l2"])
-    return parser
+    print(json.dumps(result) if settings.as_json else benchmark_table(result))
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on refused input)."""
-    args = build_parser().parse_args(argv)
-    try:
-        if args.benchmark:
-            result = benchmark_time_varying(
-                args.frames,
-                args.terms,
-                args.seed,
-                runs=args.runs,
-                penalties=args.penalties,
-                methods=args.methods,
-                progress=not args.quiet,
-            )
-            print(json.dumps(result) if args.json else benchmark_table(result))
-            return 0
-        run(
-            TimeVaryingConfig(
-                out=args.out, seeds=tuple(args.seeds), quick=args.quick, n_jobs=args.n_jobs,
-                verbose=not args.quiet,
-            )
-        )
-    except ValueError as error:
-        print(f"studies.time_varying: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+#: the study's definition: its command line (with ``--benchmark``) and ``python -m studies
+#: reproduce`` entry
+STUDY = StudyDefinition(
+    TimeVaryingConfig, run, headline_rows,
+    description="Change-point recovery with time-varying coefficients, and their benchmark.",
+    modes=(Mode("benchmark", "time the fit instead", BenchmarkSettings, _benchmark),),
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
 
 
 __all__ = [
     "BENCHMARK_ALPHAS",
+    "MARES",
+    "STUDY",
     "TERMS",
+    "BenchmarkSettings",
     "TimeVaryingConfig",
     "TimeVaryingResult",
     "benchmark_alpha",
     "benchmark_problem",
     "benchmark_table",
     "benchmark_time_varying",
-    "build_parser",
     "change_scenario",
     "detection_row",
+    "headline_rows",
     "main",
     "paths_figure",
     "paths_table",

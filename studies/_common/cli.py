@@ -59,8 +59,8 @@ def value_type(hint: Any) -> tuple[type, bool]:
 
 def _shown(value: Any) -> str:
     if isinstance(value, tuple | list):
-        return " ".join(str(v) for v in value) if value else "none"
-    return str(value)
+        return " ".join(_shown(v) for v in value) if value else "none"
+    return format(value, "g") if isinstance(value, float) else str(value)
 
 
 def option_of(f: Field[Any], meta: Setting, default: Any, hint: Any) -> str:
@@ -74,7 +74,7 @@ def option_of(f: Field[Any], meta: Setting, default: Any, hint: Any) -> str:
 
 def _help(meta: Setting, default: Any, switch: bool) -> str:
     text = meta.help
-    if not switch and default is not None and "default" not in text.lower():
+    if not switch and default is not None and "(default" not in text:
         text += f" (default {_shown(default)})"
     return text.replace("%", "%%")
 

@@ -36,6 +36,7 @@ from typing import Any, ClassVar, Self
 
 from studies._common.checks import items_of, nonzero_int, one_of
 from studies._common.output import json_ready
+from studies._common.progress import log
 
 #: the key of a field's :class:`Setting` in its ``dataclasses.field`` metadata
 METADATA_KEY = "studies.setting"
@@ -210,9 +211,9 @@ class StudyConfig:
     #: the study's name: ``python -m studies.<study>``, ``results/<study>``, ``[<study>]`` in messages
     study: ClassVar[str] = "study"
 
-    out: str | Path | None = setting(None, metavar="DIR", help="directory of the study's files (created)")
+    out: str | Path | None = setting(None, metavar="DIR", help="directory of the study's files, created")
     quick: bool = setting(False, help="quick mode, for tests and demonstrations")
-    n_jobs: int = setting(1, check=nonzero_int, help="joblib workers (the numbers do not depend on it)")
+    n_jobs: int = setting(1, check=nonzero_int, help="joblib workers; the numbers do not depend on them")
     verbose: bool = setting(True, option="--quiet", help="do not print progress")
 
     def __post_init__(self) -> None:
@@ -272,6 +273,10 @@ class StudyConfig:
 
     def check(self) -> None:
         """The study's rules between settings (none here); raise ValueError naming the setting."""
+
+    def log(self, message: str) -> None:
+        """Report ``[<study>] message`` when ``verbose`` (:func:`studies._common.log`)."""
+        log(self.study, self.verbose, message)
 
     def record(self) -> dict[str, Any]:
         """The configuration as ``summary.json`` records it: JSON-ready, in presentation order.

@@ -85,4 +85,4 @@ def test_bad_settings_are_refused(tmp_path, capsys):
         benchmark_problem(T=10)
     assert main(["--seeds", "-1", "--out", str(tmp_path), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert "studies.time_varying: error: seeds must be non-negative integers, got (-1,)" in err
+    assert "studies.time_varying: error: seeds must be a non-empty sequence of non-negative integers, got (-1,)" in err
