@@ -2,9 +2,9 @@
 
 ::
 
-    python -m studies.nonlinear [--out DIR] [--quick] [--starts 8] [--seed 0] [--scans 0 1]
-                                [--horizon 30] [--stride 60] [--test 0 3 6 9]
-                                [--literal] [--quiet]
+    python -m studies.nonlinear [--out DIR] [--quick] [--data FILE.csv [--fps FPS]] [--starts 8]
+                                [--seed 0] [--scans 0 1] [--horizon 30] [--stride 60]
+                                [--test 0 3 6 9] [--literal] [--n-jobs N] [--quiet]
 
 **Radii.** The thesis identified the mares' zone radii by hand (repulsion 4, attraction 7,
 herder detection 9, synchronisation 10 BL). :func:`forcefit.nonlinear.fit_radii` fits them
@@ -23,6 +23,12 @@ held-out instances from their first frame (:meth:`forcefit.model.ForceModel.simu
 eq. 4.8) and over held-out windows of ``--horizon`` frames (:func:`forcefit.nonlinear.window_rmse`).
 ``--literal`` also runs the variant that starts every window from the data alone (no fitted
 window headings), as the issue first described it.
+
+**Your data.** ``--data FILE.csv`` (a long CSV, :func:`forcefit.data.read_csv`, of a herder and
+its followers in body lengths) is fitted instead of the synthetic harem, with the same library;
+``--test`` names its held-out instances. There is no truth then: the true radii, their errors
+and the coefficient errors are left out (n/a), and the coefficient panel draws the matched fit
+against the velocity fit.
 
 Files in ``--out`` (default ``results/nonlinear``):
 
@@ -46,21 +52,20 @@ Files in ``--out`` (default ``results/nonlinear``):
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from forcefit.data import TrajectorySet
+from forcefit.data import TrajectorySet, read_csv
 from forcefit.datasets import HAREM_SEED, load_harem
 from forcefit.library import harem as harem_library
 from forcefit.model import ForceModel
@@ -73,7 +78,24 @@ from forcefit.nonlinear import (
 )
 from forcefit.synthetic import HaremTruth
 from forcefit.synthetic import harem as synthetic_harem
-from studies._common import log, read_cell, run_cells, write_json_atomically, write_summary
+from studies._common import (
+    Result,
+    StudyConfig,
+    StudyDefinition,
+    at_most,
+    file_digest,
+    non_negative_int,
+    non_negative_ints,
+    optional,
+    positive_int,
+    positive_number,
+    read_cell,
+    run_cells,
+    setting,
+    start,
+    write_json_atomically,
+    write_summary,
+)
 
 #: the radii in the order of the tables
 RADII = ("repulsion", "attraction", "herder", "synchronisation")
@@ -82,91 +104,85 @@ WIDTH = 1.0
 
 
 @dataclass(frozen=True)
-class NonlinearConfig:
-    """Settings of the nonlinear study.
+class NonlinearConfig(StudyConfig):
+    """Settings of the nonlinear study (each field's help is its option's in ``--help``).
 
     Parameters
     ----------
-    out : str or Path, default "results/nonlinear"
+    quick : bool, default False
+        A small harem (4 instances of 6 s) and the quick values below: for tests.
+    data : str or Path, optional
+        A long CSV (``instance,frame,id,role,x,y[,fps]``, :func:`forcefit.data.read_csv`) of a
+        herder and its followers in body lengths, fitted instead of the synthetic harem; the
+        comparisons with the truth are then left out. Not with ``quick``.
+    fps : float, optional
+        Frame rate of a ``data`` CSV without an ``fps`` column.
     starts : int, default 8
-        Random starts of the radius search, per strategy.
+        Random starts of the radius search, per strategy (quick: at most 2).
     seed : int, default 0
         Seed of the starts.
     scans : tuple of int, default (0, 1)
-        Start strategies: sweeps of grid scans before IPOPT (see :func:`fit_radii`).
+        Start strategies: sweeps of grid scans before IPOPT (see :func:`fit_radii`; quick (1,)).
     horizon : int, default 30
-        Frames per matching window (1 s at 30 fps).
+        Frames per matching window (1 s at 30 fps; quick 20).
     stride : int, default 60
-        Frames between the starts of the training windows (every other window).
+        Frames between the starts of the training windows (every other window; quick 20).
     test : tuple of str, default ("0", "3", "6", "9")
-        Held-out instances.
+        Held-out instances (quick ("3",)).
     literal : bool, default False
         Also match with windows started from the data alone.
-    quick : bool, default False
-        A small harem (4 instances of 6 s), 2 starts, one strategy: for tests.
-    n_jobs : int, default 1
-        joblib workers over the start strategies (the results do not depend on it).
-    verbose : bool, default True
+    out, n_jobs, verbose
+        As in :class:`~studies._common.StudyConfig`; the ``n_jobs`` workers run the start
+        strategies.
     """
 
-    out: str | Path = "results/nonlinear"
-    starts: int = 8
-    seed: int = 0
-    scans: tuple[int, ...] = (0, 1)
-    horizon: int = 30
-    stride: int = 60
-    test: tuple[str, ...] = ("0", "3", "6", "9")
-    literal: bool = False
-    quick: bool = False
-    n_jobs: int = 1
-    verbose: bool = True
+    study: ClassVar[str] = "nonlinear"
 
-    def effective(self) -> NonlinearConfig:
-        """The settings actually run (``quick`` applied), checked."""
-        self.validate()
-        if not self.quick:
-            return self
-        return replace(self, starts=min(self.starts, 2), scans=(1,), horizon=20, stride=20, test=("3",))
+    quick: bool = setting(False, quick=True, help="a small harem (4 instances of 6 s), for tests")
+    data: str | Path | None = setting(
+        None, metavar="FILE.csv", omit_default=True,
+        help="long CSV instance,frame,id,role,x,y[,fps] of a herder and its followers in body lengths, fitted "
+        "instead of the synthetic harem (--test names its held-out instances) (default: the synthetic harem)",
+    )
+    fps: float | None = setting(None, check=optional(positive_number), omit_default=True,
+                                help="frame rate of a --data CSV without an fps column")
+    starts: int = setting(8, quick=at_most(2), check=positive_int,
+                          help="random starts of the radius search, per strategy")
+    seed: int = setting(0, check=non_negative_int, help="seed of the starts")
+    scans: tuple[int, ...] = setting(
+        (0, 1), quick=(1,), metavar="SWEEPS", check=non_negative_ints,
+        help="start strategies: sweeps of grid scans of the profile objective before IPOPT",
+    )
+    horizon: int = setting(30, quick=20, metavar="FRAMES", check=positive_int, help="frames per matching window")
+    stride: int = setting(60, quick=20, metavar="FRAMES", check=positive_int,
+                          help="frames between the starts of the training windows")
+    test: tuple[str, ...] = setting(("0", "3", "6", "9"), quick=("3",), metavar="INSTANCE",
+                                    help="held-out instances")
+    literal: bool = setting(False, help="also match with windows started from the data alone")
 
-    def validate(self) -> None:
-        """Raise ValueError naming the setting that is out of range."""
-        for name in ("starts", "horizon", "stride"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        if not self.scans or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in self.scans):
-            raise ValueError(f"scans must be a non-empty sequence of non-negative integers, got {self.scans!r}")
+    def check(self) -> None:
         if not self.test:
             raise ValueError("test must name at least one held-out instance")
-        if isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, int) or self.n_jobs == 0:
-            raise ValueError(f"n_jobs must be a non-zero integer, got {self.n_jobs!r}")
+        if self.data is not None and self.quick:
+            raise ValueError("quick selects the small synthetic harem; it cannot be used with data")
 
 
-@dataclass
-class NonlinearResult:
-    """What :func:`run` produced: tables, figure paths, the summary and the run time."""
-
-    config: NonlinearConfig
-    out: Path
-    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
-    figures: dict[str, Path] = field(default_factory=dict)
-    summary: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0
-
-
-def _log(config: NonlinearConfig, message: str) -> None:
-    log("nonlinear", config.verbose, message)
+#: the result of :func:`run` (the common :class:`studies._common.Result`)
+NonlinearResult = Result
 
 
 def _description(config: NonlinearConfig) -> str:
+    if config.data is not None:
+        return f"{Path(config.data).name} (SHA-1 {file_digest(config.data)[:12]})"
     if config.quick:
         return f"synthetic harem, 4 instances of 6 s, seed {HAREM_SEED}"
     return f"forcefit.datasets.load_harem() (12 instances, seed {HAREM_SEED})"
 
 
-def _data(config: NonlinearConfig) -> tuple[TrajectorySet, HaremTruth]:
+def _data(config: NonlinearConfig) -> tuple[TrajectorySet, HaremTruth | None]:
+    """The data fitted and what generated them (None for a user's CSV)."""
+    if config.data is not None:
+        return read_csv(config.data, fps=config.fps), None
     if config.quick:
         return synthetic_harem(n_instances=4, durations=[6.0] * 4, seed=HAREM_SEED)
     return load_harem(return_truth=True)
@@ -212,14 +228,17 @@ def starts_agreeing(starts: pd.DataFrame, tolerance: float = 0.05) -> int:
     return int((np.abs(ends - best).max(axis=1) <= tolerance).sum())
 
 
-def profile_figure(profiles: dict[str, pd.DataFrame], fitted: dict[str, float], true: dict[str, float]) -> Figure:
-    """Profile RSS along each radius (the others at the optimum), true and fitted marked."""
+def profile_figure(
+    profiles: dict[str, pd.DataFrame], fitted: dict[str, float], true: dict[str, float] | None
+) -> Figure:
+    """Profile RSS along each radius (the others at the optimum), the fitted (and true) radii marked."""
     figure = Figure(figsize=(10, 7))
     axes = figure.subplots(2, 2).ravel()
     for ax, name in zip(axes, RADII, strict=True):
         table = profiles[name]
         ax.plot(table[name], table["rss"], marker=".", lw=1)
-        ax.axvline(true[name], color="k", ls="--", lw=1, label=f"true {true[name]:g} BL")
+        if true is not None:
+            ax.axvline(true[name], color="k", ls="--", lw=1, label=f"true {true[name]:g} BL")
         ax.axvline(fitted[name], color="C3", ls=":", lw=1.5, label=f"fitted {fitted[name]:.3f} BL")
         ax.set_yscale("log")
         ax.set_xlabel(f"{name} radius (BL)")
@@ -249,9 +268,9 @@ def match_cell(
     path = cells / f"match_{variant}_h{config.horizon}_s{config.stride}.json"
     stored = read_cell(path, key)
     if stored is not None:
-        _log(config, f"{variant}: reusing {path}")
+        config.log(f"{variant}: reusing {path}")
         return stored
-    _log(config, f"{variant}: matching rollouts of {config.horizon} frames every {config.stride} frames")
+    config.log(f"{variant}: matching rollouts of {config.horizon} frames every {config.stride} frames")
     result = match_trajectories(
         train, velocity_fit, horizon=config.horizon, stride=config.stride, free_headings=free,
     )
@@ -267,7 +286,7 @@ def match_cell(
         "passes": json.loads(result.passes.to_json(orient="records")),
     }
     _store(path, key, content)
-    _log(config, f"{variant}: {result.status} after {result.iterations} iterations, "
+    config.log(f"{variant}: {result.status} after {result.iterations} iterations, "
          f"{result.solve_seconds:.0f} s")
     return {"key": key, **content}
 
@@ -279,7 +298,11 @@ def _with_coef(model: ForceModel, coef: Sequence[Sequence[float]]) -> ForceModel
 
 
 def matching_figure(rollouts: pd.DataFrame, coefficients: pd.DataFrame) -> Figure:
-    """Held-out rollout RMSE per instance and fit; fitted coefficients against the truth."""
+    """Held-out rollout RMSE per instance and fit; fitted coefficients against the truth.
+
+    Without a truth (a ``truth`` column of NaN), the other fits' coefficients are drawn against
+    the first fit's.
+    """
     figure = Figure(figsize=(11, 4.5))
     left, right = figure.subplots(1, 2)
     fits = list(dict.fromkeys(rollouts["fit"]))
@@ -293,11 +316,13 @@ def matching_figure(rollouts: pd.DataFrame, coefficients: pd.DataFrame) -> Figur
     left.set_title("Held-out instances rolled from the first frame")
     left.legend(loc="best")
     shown = coefficients[coefficients["identified"]]
+    reference = "truth" if shown["truth"].notna().any() else fits[0]
     for k, fit in enumerate(fits):
-        right.scatter(shown["truth"], shown[fit], s=14, color=f"C{k}", label=fit)
-    top = float(np.nanmax(shown[["truth", *fits]].to_numpy(dtype=float))) * 1.05
+        if fit != reference:
+            right.scatter(shown[reference], shown[fit], s=14, color=f"C{k}", label=fit)
+    top = float(np.nanmax(shown[list(dict.fromkeys(["truth", *fits]))].to_numpy(dtype=float))) * 1.05
     right.plot([0, top], [0, top], color="k", lw=0.8)
-    right.set_xlabel("true coefficient (BL/s)")
+    right.set_xlabel("true coefficient (BL/s)" if reference == "truth" else f"{reference} coefficient (BL/s)")
     right.set_ylabel("fitted coefficient (BL/s)")
     right.set_title("Shared per-mare coefficients (identified ones)")
     right.legend(loc="upper left", fontsize=8)
@@ -309,15 +334,17 @@ def matching_figure(rollouts: pd.DataFrame, coefficients: pd.DataFrame) -> Figur
 # report
 
 
-def _markdown(result: NonlinearResult, description: str) -> str:
+def _markdown(result: Result, description: str) -> str:
     summary = result.summary
     radii = result.tables["radii"]
     matching = result.tables["matching"]
     lines = [
         "# Fitted zone radii and trajectory matching",
         "",
-        f"Data: {description}; mares move by the thesis's six-term model with radii 4, 7, 9 and "
-        f"10 BL and {WIDTH:g} BL zone edges, which the fits use too.",
+        f"Data: {description}; "
+        + (f"mares move by the thesis's six-term model with radii 4, 7, 9 and 10 BL and {WIDTH:g} BL zone "
+           "edges, which the fits use too." if summary["radii"]["true"] is not None else
+           f"the fits use the thesis's six-term library with {WIDTH:g} BL zone edges."),
         "",
         "## Radii fitted with the coefficients",
         "",
@@ -329,7 +356,8 @@ def _markdown(result: NonlinearResult, description: str) -> str:
     ]
     for row in radii.itertuples():
         lines.append(
-            f"| {row.scan} | {row.radius} | {row.true:g} | {row.fitted:.4f} | {row.error:+.4f} | "
+            f"| {row.scan} | {row.radius} | {_number(row.true, 'g')} | {row.fitted:.4f} | "
+            f"{_number(row.error, '+.4f')} | "
             f"{row.starts_at_best}/{row.starts} |"
         )
     lines += [
@@ -361,7 +389,7 @@ def _markdown(result: NonlinearResult, description: str) -> str:
         lines.append(
             f"| {row.fit} | {row.insample_objective_rmse:.4f} | {row.insample_window_rmse:.4f} | "
             f"{row.heldout_window_rmse:.4f} | "
-            f"{row.heldout_rollout_rmse:.4f} | {row.coefficient_error:.4f} | {iterations} | {seconds} |"
+            f"{row.heldout_rollout_rmse:.4f} | {_number(row.coefficient_error, '.4f')} | {iterations} | {seconds} |"
         )
     change = summary["matching"]["heldout_rollout_change"]
     verdict = "lowers" if change < 0 else "does not lower"
@@ -382,19 +410,23 @@ def _markdown(result: NonlinearResult, description: str) -> str:
     return "\n".join(lines)
 
 
-def run(config: NonlinearConfig | None = None) -> NonlinearResult:
-    """Run the study (see the module docstring) and write its files."""
-    started = time.perf_counter()
-    config = (NonlinearConfig() if config is None else config).effective()
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
+def run(config: NonlinearConfig | None = None) -> Result:
+    """Run the study (see the module docstring) and write its files.
+
+    Returns
+    -------
+    Result
+        Tables ``radii``, ``radii_starts``, ``matching``, ``heldout_rollouts``,
+        ``coefficients``; figures ``radii_profile`` and ``matching``.
+    """
+    config, out, clock = start(NonlinearConfig, config)
     cells = out / "cells"
     data, truth = _data(config)
     description = _description(config)
     unknown = [i for i in config.test if i not in data.instances]
     if unknown:
         raise ValueError(f"test names unknown instances {unknown}; the data have {list(data.instances)}")
-    _log(config, f"data: {description}")
+    config.log(f"data: {description}")
 
     # -- radii ------------------------------------------------------------------------------------
     start_tables = []
@@ -421,24 +453,25 @@ def run(config: NonlinearConfig | None = None) -> NonlinearResult:
                 {
                     "scan": scan,
                     "radius": name,
-                    "true": truth.radii[name],
+                    "true": math.nan if truth is None else truth.radii[name],
                     "fitted": cell["radii"][name],
-                    "error": cell["radii"][name] - truth.radii[name],
+                    "error": math.nan if truth is None else cell["radii"][name] - truth.radii[name],
                     "starts_at_best": agreeing,
                     "starts": len(starts),
                 }
             )
         shown = ", ".join(f"{n} {cell['radii'][n]:.3f}" for n in RADII)
-        _log(config, f"radii, {scan} scan sweep(s): {shown}; {agreeing}/{len(starts)} starts at the best")
+        config.log(f"radii, {scan} scan sweep(s): {shown}; {agreeing}/{len(starts)} starts at the best")
     starts_table = pd.concat(start_tables, ignore_index=True)
     radii_table = pd.DataFrame(radius_rows)
     starts_table.to_csv(out / "radii_starts.csv", index=False)
     radii_table.to_csv(out / "radii.csv", index=False)
     best_scan = max(config.scans)
     best_radii = fits[best_scan]["radii"]
-    _log(config, "profiles of the objective along each radius")
+    config.log("profiles of the objective along each radius")
     profiles = _profiles(config, data, best_radii)
-    figure = profile_figure(profiles, best_radii, truth.radii)
+    true_radii = None if truth is None else truth.radii
+    figure = profile_figure(profiles, best_radii, true_radii)
     profile_path = out / "radii_profile.png"
     figure.savefig(profile_path, dpi=120)
 
@@ -453,14 +486,17 @@ def run(config: NonlinearConfig | None = None) -> NonlinearResult:
         cell = match_cell(config, train, velocity_fit, variant, cells)
         models[variant] = _with_coef(velocity_fit, cell["coef"])
         solver[variant] = cell
-    true = np.array([truth.coefficients(key[1]) for key in velocity_fit.groups_])
+    if truth is None:
+        true = np.full(velocity_fit.coef_.shape, math.nan)
+    else:
+        true = np.array([truth.coefficients(key[1]) for key in velocity_fit.groups_])
     rows = []
     rollout_tables = []
     coefficient_table = velocity_fit.coefficients_[["individual", "term", "identified"]].copy()
     coefficient_table["truth"] = true.reshape(-1)
     identified = np.asarray(velocity_fit.identified_, dtype=bool)
     for name, model in models.items():
-        _log(config, f"{name}: evaluating")
+        config.log(f"{name}: evaluating")
         errors = rollout_errors(model, test)
         errors.insert(0, "fit", name)
         rollout_tables.append(errors)
@@ -476,7 +512,7 @@ def run(config: NonlinearConfig | None = None) -> NonlinearResult:
                 "insample_window_rmse": window_rmse(model, train, config.horizon, stride=config.stride),
                 "heldout_window_rmse": window_rmse(model, test, config.horizon),
                 "heldout_rollout_rmse": float(errors["rmse"].mean()),
-                "coefficient_error": float(np.abs(model.coef_ - true)[identified].mean()),
+                "coefficient_error": math.nan if truth is None else float(np.abs(model.coef_ - true)[identified].mean()),
                 "iterations": float(cell.get("iterations", math.nan)),
                 "solve_seconds": float(cell.get("solve_seconds", math.nan)),
                 "status": cell.get("status", "nnls"),
@@ -493,27 +529,18 @@ def run(config: NonlinearConfig | None = None) -> NonlinearResult:
 
     # -- summary ----------------------------------------------------------------------------------
     per_instance = rollouts.groupby(["instance", "fit"])["rmse"].mean().unstack("fit")
-    seconds = time.perf_counter() - started
+    seconds = clock()
     by_fit = matching_table.set_index("fit")
     before = float(by_fit.loc["velocity fit", "heldout_rollout_rmse"])
     after = float(by_fit.loc["matched", "heldout_rollout_rmse"])
     summary = {
-        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()},
+        "config": config.record(),
         "data": description,
         "blas_threads": "as set by the environment (OPENBLAS_NUM_THREADS)",
         "radii": {
-            "true": truth.radii,
+            "true": true_radii,
             "fitted": {str(scan): fits[scan]["radii"] for scan in config.scans},
-            "errors": {
-                str(scan): {n: fits[scan]["radii"][n] - truth.radii[n] for n in RADII}
-                for scan in config.scans
-            },
-            "max_abs_error": max(
-                abs(fits[scan]["radii"][n] - truth.radii[n]) for scan in config.scans for n in RADII
-            ),
-            "within_0.25_bl": all(
-                abs(fits[scan]["radii"][n] - truth.radii[n]) < 0.25 for scan in config.scans for n in RADII
-            ),
+            **_radius_errors(fits, true_radii, config.scans),
             "starts_at_best": {
                 str(scan): starts_agreeing(starts_table[starts_table["scan"] == scan]) for scan in config.scans
             },
@@ -540,7 +567,7 @@ def run(config: NonlinearConfig | None = None) -> NonlinearResult:
         "seconds": seconds,
     }
     write_summary(out, summary)
-    result = NonlinearResult(
+    result = Result(
         config,
         out,
         {
@@ -558,8 +585,26 @@ def run(config: NonlinearConfig | None = None) -> NonlinearResult:
     if config.verbose:
         print(radii_table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
         print(matching_table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
-    _log(config, f"done in {seconds:.1f} s; files in {out}")
+    config.log(f"done in {seconds:.1f} s; files in {out}")
     return result
+
+
+def _radius_errors(
+    fits: dict[int, dict[str, Any]], true: dict[str, float] | None, scans: Sequence[int]
+) -> dict[str, Any]:
+    """The fitted radii against the true ones (None without a truth)."""
+    if true is None:
+        return {"errors": None, "max_abs_error": None, "within_0.25_bl": None}
+    errors = {str(scan): {n: fits[scan]["radii"][n] - true[n] for n in RADII} for scan in scans}
+    return {
+        "errors": errors,
+        "max_abs_error": max(abs(fits[scan]["radii"][n] - true[n]) for scan in scans for n in RADII),
+        "within_0.25_bl": all(abs(fits[scan]["radii"][n] - true[n]) < 0.25 for scan in scans for n in RADII),
+    }
+
+
+def _number(value: float, spec: str) -> str:
+    return "n/a" if math.isnan(value) else format(value, spec)
 
 
 def _profiles(config: NonlinearConfig, data: TrajectorySet, radii: dict[str, float]) -> dict[str, pd.DataFrame]:
@@ -585,58 +630,35 @@ def _profiles(config: NonlinearConfig, data: TrajectorySet, radii: dict[str, flo
     return out
 
 
-def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> NonlinearResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "nonlinear"``."""
-    return run(NonlinearConfig(out=Path(out) / "nonlinear", quick=quick, n_jobs=n_jobs, verbose=verbose))
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The combined report's rows: the radii of the last strategy, and what matching does held out."""
+    radii = summary["radii"]
+    fitted = radii["fitted"][max(radii["fitted"], key=int)]
+    ours = ", ".join(f"{k} {v:.2f}" for k, v in fitted.items())
+    rows = [("zone radii (BL)", "4, 7, 9, 10 by hand (§4.3.1)", ours)]
+    matching = {row["fit"]: row for row in summary["matching"]["rows"]}
+    if "matched" in matching:
+        before = matching["velocity fit"]["heldout_rollout_rmse"]
+        after = matching["matched"]["heldout_rollout_rmse"]
+        rows.append(("held-out rollout RMSE, velocity fit -> trajectory matching (BL)", "not in the thesis",
+                     f"{before:.3f} -> {after:.3f}"))
+    return rows
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m studies.nonlinear",
-        description="Zone radii fitted with the coefficients, and trajectory matching, on the synthetic harem.",
-    )
-    defaults = NonlinearConfig()
-    parser.add_argument("--out", default=str(defaults.out), metavar="DIR")
-    parser.add_argument("--quick", action="store_true", help="a small harem, 2 starts: for tests")
-    parser.add_argument("--starts", type=int, default=defaults.starts)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--scans", type=int, nargs="+", default=list(defaults.scans), metavar="SWEEPS")
-    parser.add_argument("--horizon", type=int, default=defaults.horizon, metavar="FRAMES")
-    parser.add_argument("--stride", type=int, default=defaults.stride, metavar="FRAMES")
-    parser.add_argument("--test", nargs="+", default=list(defaults.test), metavar="INSTANCE")
-    parser.add_argument("--literal", action="store_true",
-                        help="also match with windows started from the data alone")
-    parser.add_argument("--quiet", action="store_true", help="do not print progress")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on refused input)."""
-    args = build_parser().parse_args(argv)
-    config = NonlinearConfig(
-        out=args.out,
-        starts=args.starts,
-        seed=args.seed,
-        scans=tuple(args.scans),
-        horizon=args.horizon,
-        stride=args.stride,
-        test=tuple(str(t) for t in args.test),
-        literal=args.literal,
-        quick=args.quick,
-        verbose=not args.quiet,
-    )
-    try:
-        run(config)
-    except ValueError as error:
-        print(f"studies.nonlinear: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+#: the study's definition: its command line and ``python -m studies reproduce`` entry
+STUDY = StudyDefinition(
+    NonlinearConfig, run, headline_rows,
+    description="Zone radii fitted with the coefficients, and trajectory matching, on the synthetic harem.",
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
 
 
 __all__ = [
+    "STUDY",
     "NonlinearConfig",
     "NonlinearResult",
-    "build_parser",
+    "headline_rows",
     "main",
     "matching_figure",
     "profile_figure",
