@@ -2,7 +2,9 @@
 
 ::
 
-    python -m studies.model_selection [--out DIR] [--quick] [--n-jobs N] [--seed N] [--no-sheep]
+    python -m studies.model_selection [--out DIR] [--quick] [--data FILE.csv [--fps FPS]]
+                                      [--n-jobs N] [--seed N] [--no-harem] [--no-sheep] [--fresh]
+                                      [--alphas A ...] [--radii R ...] [--candidates NAME ...]
 
 The thesis chose its mare model by eye and one ablation (section 4.5). This study ranks candidate
 libraries by how well they predict *instances they were not fitted to*
@@ -28,6 +30,13 @@ Sheep (``dogsim.datasets.herding_trajectories``: Strömbom's sheep herded by the
     the sheep repulsion radius r_a and the dog-detection radius r_s. Skipped with a message
     when ``dogsim.datasets`` is not available.
 
+Your data: ``--data FILE.csv`` (a long CSV, :func:`forcefit.data.read_csv`; ``--fps`` for one
+without an fps column) replaces the built-in data of every part that runs, its instances the
+folds: ``--no-sheep`` ranks the harem candidates on it (a herder and followers in body lengths),
+``--no-harem`` the sheep candidates (Strömbom's terms with the simulator's radii in m and speeds
+in m per step). The generating library is then unknown, so no rank of it is reported; with
+``--quick`` only the grids are small.
+
 Files in ``--out`` (default ``results/model_selection``): ``harem_comparison.csv``,
 ``harem_folds.csv``, ``harem_grid_search.csv``, ``harem_radius_sweep.csv``,
 ``sheep_comparison.csv``, ``sheep_folds.csv``, ``sheep_grid_search.csv``, the figures
@@ -35,27 +44,24 @@ Files in ``--out`` (default ``results/model_selection``): ``harem_comparison.csv
 ``summary.json`` and ``report.md``. Finished steps are cached in ``DIR/cache`` (keyed by the settings), so an
 interrupted run resumes; ``--fresh`` ignores the cache.
 
-The helpers :func:`harem_setup`, :func:`sheep_setup`, :class:`Cache`, :class:`Progress` and
-:func:`json_ready` are shared with :mod:`studies.ablation`.
+The helpers :func:`harem_setup`, :func:`sheep_setup`, :func:`harem_model`, :func:`sheep_model`
+and :func:`strombom_truth` are shared with :mod:`studies.ablation`.
 """
 
 from __future__ import annotations
 
-import argparse
-import math
 import sys
-import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 from sklearn.model_selection import ParameterGrid
 
-from forcefit.data import TrajectorySet
+from forcefit.data import TrajectorySet, read_csv
 from forcefit.library import ForceLibrary
 from forcefit.library import harem as harem_library
 from forcefit.library import sheep as sheep_library
@@ -68,7 +74,24 @@ from forcefit.selection import (
 )
 from forcefit.synthetic import HaremTruth
 from forcefit.terms import HerderRepulsion, Inertia, Synchronisation
-from studies._common import Cache, Progress, fmt, json_ready, records, write_summary
+from studies._common import (
+    Cache,
+    Progress,
+    Result,
+    StudyConfig,
+    StudyDefinition,
+    file_digest,
+    fmt,
+    json_ready,
+    non_negative_int,
+    non_negative_numbers,
+    optional,
+    positive_number,
+    records,
+    setting,
+    start,
+    write_summary,
+)
 
 NAME = "model_selection"
 
@@ -195,74 +218,84 @@ def strombom_truth() -> dict[str, float] | None:
     }
 
 
-# -- configuration and result -------------------------------------------------------------------
+def read_data(path: str | Path, fps: float | None = None) -> tuple[TrajectorySet, str]:
+    """A user's long CSV (:func:`forcefit.data.read_csv`) and its description."""
+    data = read_csv(path, fps=fps)
+    return data, f"{Path(path).name}: {len(data)} instances"
+
+
+# -- configuration ------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Config:
-    """Settings of the model-selection study.
+class Config(StudyConfig):
+    """Settings of the model-selection study (each field's help is its option's in ``--help``).
 
     Parameters
     ----------
-    out : str or Path, default "results/model_selection"
     quick : bool, default False
-        Four 8 s harem instances, four short sheep episodes, small grids.
+        Four 8 s harem instances, four short sheep episodes, and the small grids below.
+    data : str or Path, optional
+        A long CSV (``instance,frame,id,role,x,y[,fps]``, :func:`forcefit.data.read_csv`) that
+        replaces the built-in data of every part that runs (``harem=False`` or ``sheep=False``
+        to rank one candidate set only); its instances are the folds.
+    fps : float, optional
+        Frame rate of a ``data`` CSV without an ``fps`` column.
     seed : int, default 0
         Seed of the quick harem and of the sheep episodes.
-    n_jobs : int, default 1
-        joblib workers for the comparisons and grid searches (results do not depend on it).
     harem, sheep : bool, default True
         Which parts to run.
-    alphas : sequence of float, optional
-        Ridge strengths of the harem grid search; default (0, 10, 100, 1000, 10000), quick
-        (0, 1000).
-    radii : sequence of float, optional
-        Repulsion radii (BL) of the harem grid search and sweep; default 3 to 5 in steps of 0.5,
-        quick (3, 4, 5).
-    sheep_radii, sheep_dog_radii : sequence of float, optional
-        r_a and r_s (m) of the sheep grid search; default (1, 1.5, 2, 2.5, 3) and (45, 65, 85),
-        quick (1, 2, 3) and (65,).
-    candidates : sequence of str, optional
+    alphas : tuple of float, default (0, 10, 100, 1000, 10000)
+        Ridge strengths of the harem grid search (quick (0, 1000)).
+    radii : tuple of float, default (3, 3.5, 4, 4.5, 5)
+        Repulsion radii (BL) of the harem grid search and sweep (quick (3, 4, 5)).
+    sheep_radii, sheep_dog_radii : tuple of float, default (1, 1.5, 2, 2.5, 3) and (45, 65, 85)
+        r_a and r_s (m) of the sheep grid search (quick (1, 2, 3) and (65,)).
+    candidates : tuple of str, optional
         Only these harem candidates (names of :func:`harem_candidates`).
     cache : bool, default True
         Reuse finished steps from ``out/cache``.
-    verbose : bool, default True
+    out, n_jobs, verbose
+        As in :class:`~studies._common.StudyConfig`; the ``n_jobs`` workers run the comparisons
+        and grid searches.
+
+    A grid given explicitly is kept in quick mode.
     """
 
-    out: str | Path = "results/model_selection"
-    quick: bool = False
-    seed: int = 0
-    n_jobs: int = 1
-    harem: bool = True
-    sheep: bool = True
-    alphas: tuple[float, ...] | None = None
-    radii: tuple[float, ...] | None = None
-    sheep_radii: tuple[float, ...] | None = None
-    sheep_dog_radii: tuple[float, ...] | None = None
-    candidates: tuple[str, ...] | None = None
-    cache: bool = True
-    verbose: bool = True
+    study: ClassVar[str] = NAME
 
-    def resolved(self) -> Config:
-        """The config with every grid filled in."""
-        q = self.quick
-        return replace(
-            self,
-            alphas=tuple(self.alphas) if self.alphas is not None else ((0.0, 1000.0) if q else (0.0, 10.0, 100.0, 1000.0, 10000.0)),
-            radii=tuple(self.radii) if self.radii is not None else ((3.0, 4.0, 5.0) if q else (3.0, 3.5, 4.0, 4.5, 5.0)),
-            sheep_radii=tuple(self.sheep_radii) if self.sheep_radii is not None else ((1.0, 2.0, 3.0) if q else (1.0, 1.5, 2.0, 2.5, 3.0)),
-            sheep_dog_radii=tuple(self.sheep_dog_radii) if self.sheep_dog_radii is not None else ((65.0,) if q else (45.0, 65.0, 85.0)),
-        )
+    quick: bool = setting(False, quick=True,
+                          help="four 8 s harem instances, four short sheep episodes, small grids")
+    data: str | Path | None = setting(
+        None, metavar="FILE.csv", omit_default=True,
+        help="long CSV instance,frame,id,role,x,y[,fps] whose instances replace the built-in data of "
+        "every part that runs (--no-sheep: rank the harem candidates only) (default: the built-in data)",
+    )
+    fps: float | None = setting(None, check=optional(positive_number), omit_default=True,
+                                help="frame rate of a --data CSV without an fps column")
+    seed: int = setting(0, check=non_negative_int, help="seed of the quick harem and the sheep episodes")
+    harem: bool = setting(True, help="skip the harem part")
+    sheep: bool = setting(True, help="skip the sheep part")
+    alphas: tuple[float, ...] = setting(
+        (0.0, 10.0, 100.0, 1000.0, 10000.0), quick=(0.0, 1000.0), metavar="ALPHA", check=non_negative_numbers,
+        help="ridge strengths of the harem grid search",
+    )
+    radii: tuple[float, ...] = setting(
+        (3.0, 3.5, 4.0, 4.5, 5.0), quick=(3.0, 4.0, 5.0), metavar="BL", check=non_negative_numbers,
+        help="repulsion radii of the harem grid search and sweep",
+    )
+    sheep_radii: tuple[float, ...] = setting(
+        (1.0, 1.5, 2.0, 2.5, 3.0), quick=(1.0, 2.0, 3.0), metavar="M", check=non_negative_numbers,
+        help="sheep repulsion radii r_a of the sheep grid search",
+    )
+    sheep_dog_radii: tuple[float, ...] = setting(
+        (45.0, 65.0, 85.0), quick=(65.0,), metavar="M", check=non_negative_numbers,
+        help="dog-detection radii r_s of the sheep grid search",
+    )
+    candidates: tuple[str, ...] | None = setting(None, metavar="NAME",
+                                                 help="only these harem candidates (default: all)")
+    cache: bool = setting(True, option="--fresh", help="ignore the cache of finished steps")
 
-    def validate(self) -> None:
-        """Raise ValueError naming the setting that is out of range."""
-        if isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, int) or self.n_jobs == 0:
-            raise ValueError(f"n_jobs must be a non-zero integer, got {self.n_jobs!r}")
-        for name in ("alphas", "radii", "sheep_radii", "sheep_dog_radii"):
-            values = getattr(self, name)
-            if values is None:
-                continue
-            if len(values) == 0 or not all(isinstance(v, int | float) and math.isfinite(v) and v >= 0 for v in values):
-                raise ValueError(f"{name} must be a non-empty sequence of non-negative numbers, got {values!r}")
-        for r in self.radii or ():
+    def check(self) -> None:
+        for r in self.radii:
             if not 0 < r < RADII["attraction"]:
                 raise ValueError(
                     f"radii must lie in (0, {RADII['attraction']}) BL (the attraction zone "
@@ -274,21 +307,12 @@ class Config:
                 raise ValueError(f"unknown candidates {unknown}; the candidates are {list(harem_candidates())}")
 
     def cache_settings(self, part: str) -> dict[str, Any]:
-        settings = {k: v for k, v in asdict(self).items() if k not in ("out", "n_jobs", "cache", "verbose")}
+        """What the cached steps of ``part`` depend on (the data file's content too)."""
+        settings = {k: v for k, v in self.record().items() if k not in ("out", "n_jobs", "cache", "verbose")}
+        if self.data is not None:
+            settings["data_sha1"] = file_digest(self.data)
         settings["part"] = part
         return settings
-
-
-@dataclass
-class Result:
-    """What :func:`run` produced: every table and figure, the summary, the wall time."""
-
-    config: Config
-    out: Path
-    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
-    figures: dict[str, Path] = field(default_factory=dict)
-    summary: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0
 
 
 # -- figures ------------------------------------------------------------------------------------
@@ -346,11 +370,15 @@ def _grid_table(search: Any) -> pd.DataFrame:
 def _harem_part(config: Config, cache: Cache, progress: Progress, result: Result) -> dict[str, Any]:
     out = result.out
     with progress.step("harem: data"):
-        data, truth, description = harem_setup(config.quick, config.seed)
+        if config.data is None:
+            data, truth, description = harem_setup(config.quick, config.seed)
+        else:
+            (data, description), truth = read_data(config.data, config.fps), None
     candidates = harem_candidates()
     if config.candidates is not None:
         candidates = {k: v for k, v in candidates.items() if k in config.candidates}
-    true_name = "six terms"
+    # the generating library, known for the built-in data only
+    true_name = "six terms" if truth is not None else None
     if true_name in candidates and candidates[true_name] != truth.library:
         raise RuntimeError("the harem data were not generated by the 'six terms' candidate")
     progress.say(f"{description}; {len(candidates)} candidate libraries, leave one instance out")
@@ -415,7 +443,7 @@ def _harem_part(config: Config, cache: Cache, progress: Progress, result: Result
         "data": description,
         "model": "shared coefficients (one vector per mare), NNLS, leave one instance out",
         "true_library": true_name,
-        "true_library_rank": _rank_of(table, true_name),
+        "true_library_rank": None if true_name is None else _rank_of(table, true_name),
         "ranking_by": "held-out rollout RMSE (BL), mean over folds",
         "ranking": ranking,
         "comparison": records(
@@ -430,7 +458,7 @@ def _harem_part(config: Config, cache: Cache, progress: Progress, result: Result
             "scoring": "ForceModel.score on the held-out instance (one-step velocity R²)",
             "best_params": best["best_params"],
             "best_score": best["best_score"],
-            "true_repulsion_radius": RADII["repulsion"],
+            "true_repulsion_radius": None if truth is None else RADII["repulsion"],
         },
         "radius_sweep": {
             "scoring": "held-out rollout RMSE (BL)",
@@ -454,7 +482,10 @@ def _run_search(model: ForceModel, grid: Any, data: TrajectorySet, n_jobs: int) 
 def _sheep_part(config: Config, cache: Cache, progress: Progress, result: Result) -> dict[str, Any]:
     out = result.out
     with progress.step("sheep: data"):
-        data, description = sheep_setup(config.quick, config.seed)
+        if config.data is None:
+            data, description = sheep_setup(config.quick, config.seed)
+        else:
+            data, description = read_data(config.data, config.fps)
     if data is None:
         progress.say(f"sheep {description}")
         return {"skipped": description}
@@ -469,7 +500,7 @@ def _sheep_part(config: Config, cache: Cache, progress: Progress, result: Result
         )
     result.tables["sheep_comparison"] = table
     result.tables["sheep_folds"] = folds
-    true_name = "Strömbom (four terms)"
+    true_name = "Strömbom (four terms)" if config.data is None else None
     fig = comparison_figure(
         table, [("step_directional_error", "held-out directional error (one step)")],
         f"Sheep: libraries on held-out episodes ({len(data)} episodes)", true_name,
@@ -485,7 +516,7 @@ def _sheep_part(config: Config, cache: Cache, progress: Progress, result: Result
             "sheep_grid_search", lambda: _run_search(sheep_model(), grid, data, config.n_jobs)
         )
     result.tables["sheep_grid_search"] = grid_table
-    truth = strombom_truth()
+    truth = strombom_truth() if config.data is None else None
     return {
         "data": description,
         "model": (
@@ -493,7 +524,7 @@ def _sheep_part(config: Config, cache: Cache, progress: Progress, result: Result
             f"{SHEEP_MIN_SPEED} m/step, leave one episode out"
         ),
         "true_library": true_name,
-        "true_library_rank": _rank_of(table, true_name),
+        "true_library_rank": None if true_name is None else _rank_of(table, true_name),
         "ranking_by": "held-out one-step directional error (1 - ForceModel.score)",
         "ranking": table["library"].tolist(),
         "comparison": records(
@@ -512,18 +543,21 @@ def _sheep_part(config: Config, cache: Cache, progress: Progress, result: Result
 
 
 def run(config: Config | None = None) -> Result:
-    """Run the study, write every table, figure and ``summary.json`` to ``config.out``."""
-    config = (Config() if config is None else config)
-    config.validate()
-    config = config.resolved()
-    start = time.perf_counter()
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
+    """Run the study, write every table, figure and ``summary.json`` to ``config.out``.
+
+    Returns
+    -------
+    Result
+        Tables ``harem_comparison``, ``harem_folds``, ``harem_grid_search``,
+        ``harem_radius_sweep``, ``sheep_comparison``, ``sheep_folds``, ``sheep_grid_search`` (of
+        the parts run) and their figures.
+    """
+    config, out, clock = start(Config, config)
     progress = Progress(NAME, config.verbose)
     result = Result(config=config, out=out)
     summary: dict[str, Any] = {
         "study": NAME,
-        "config": json_ready({k: v for k, v in asdict(config).items() if k != "verbose"}),
+        "config": config.record(),
         "metrics": {
             "rmse": "rollout position RMSE per individual (eq. 4.8 with the mean over time), mean over the rolled individuals of a held-out fold",
             "directional_error": "1 - cos between rolled and observed velocity (eq. 4.9), mean over moving frames",
@@ -544,7 +578,7 @@ def run(config: Config | None = None) -> Result:
         summary["sheep"] = _sheep_part(config, cache, progress, result)
     for name, table in result.tables.items():
         table.to_csv(out / f"{name}.csv", index=False)
-    result.seconds = time.perf_counter() - start
+    result.seconds = clock()
     summary["timings_s"] = progress.timings
     summary["seconds"] = round(result.seconds, 2)
     summary["files"] = sorted([f"{n}.csv" for n in result.tables] + [p.name for p in result.figures.values()])
@@ -575,15 +609,22 @@ def report(summary: dict[str, Any]) -> str:
                 f"{fmt(r['r2_mean'], 4)} | {fmt(r['delta_aic'], 0)} | {fmt(r['delta_bic'], 0)} |"
             )
         gs = harem["grid_search"]
+        generating = (
+            f"The generating library ({harem['true_library']}) ranks {harem['true_library_rank']}; best"
+            if harem["true_library"] is not None else "Best"
+        )
+        true_radius = (
+            f"; true repulsion radius {gs['true_repulsion_radius']} BL"
+            if gs["true_repulsion_radius"] is not None else ""
+        )
         lines += [
             "",
-            f"The generating library ({harem['true_library']}) ranks {harem['true_library_rank']}; "
-            f"best by AIC: {harem['best_by_aic']}, by BIC: {harem['best_by_bic']}, by R²: "
+            f"{generating} by AIC: {harem['best_by_aic']}, by BIC: {harem['best_by_bic']}, by R²: "
             f"{harem['best_by_r2']}.",
             "",
-            f"GridSearchCV ({gs['scoring']}): best {gs['best_params']} (score {fmt(gs['best_score'], 4)}); "
-            f"true repulsion radius {gs['true_repulsion_radius']} BL. Repulsion radius by held-out "
-            f"rollout RMSE: {harem['radius_sweep']['best_radius']} BL.",
+            f"GridSearchCV ({gs['scoring']}): best {gs['best_params']} (score {fmt(gs['best_score'], 4)})"
+            f"{true_radius}. Repulsion radius by held-out rollout RMSE: "
+            f"{harem['radius_sweep']['best_radius']} BL.",
             "",
             "![harem comparison](harem_comparison.png)",
             "",
@@ -610,7 +651,8 @@ def report(summary: dict[str, Any]) -> str:
         lines += [
             "",
             f"GridSearchCV ({gs['scoring']}): best {gs['best_params']} (score "
-            f"{fmt(gs['best_score'], 4)}); Strömbom's radii {gs['true_radii']}.",
+            f"{fmt(gs['best_score'], 4)})"
+            + (f"; Strömbom's radii {gs['true_radii']}." if sheep["true_library"] is not None else "."),
             "",
             "![sheep comparison](sheep_comparison.png)",
             "",
@@ -619,45 +661,27 @@ def report(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> Result:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "model_selection"``."""
-    return run(Config(out=Path(out) / NAME, quick=quick, n_jobs=n_jobs, verbose=verbose))
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The combined report's row: the best harem library on held-out rollouts."""
+    harem = summary["harem"]
+    best = harem["comparison"][0]
+    rank = harem["true_library_rank"]
+    known = "" if rank is None else f"; true library rank {rank}"
+    return [("best library on held-out rollouts", "six terms, attraction dropped by eye",
+             f"{harem['ranking'][0]} (RMSE {best['rmse_mean']:.2f} BL{known})")]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m studies.model_selection",
-        description="Rank force libraries on held-out instances; GridSearchCV over radii and ridge strength.",
-    )
-    parser.add_argument("--out", default="results/model_selection", metavar="DIR",
-                        help="directory for tables, figures and summary.json (default results/model_selection)")
-    parser.add_argument("--quick", action="store_true", help="small data and grids (a minute)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the quick harem and the sheep episodes (0)")
-    parser.add_argument("--n-jobs", type=int, default=1, help="joblib workers (default 1)")
-    parser.add_argument("--no-harem", action="store_true", help="skip the harem part")
-    parser.add_argument("--no-sheep", action="store_true", help="skip the sheep part")
-    parser.add_argument("--fresh", action="store_true", help="ignore the cache of finished steps")
-    parser.add_argument("--quiet", action="store_true", help="do not print progress")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on refused settings)."""
-    args = build_parser().parse_args(argv)
-    config = Config(
-        out=args.out, quick=args.quick, seed=args.seed, n_jobs=args.n_jobs,
-        harem=not args.no_harem, sheep=not args.no_sheep, cache=not args.fresh,
-        verbose=not args.quiet,
-    )
-    try:
-        run(config)
-    except ValueError as exc:
-        print(f"\nstudies.model_selection: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+#: the study's definition: its command line and ``python -m studies reproduce`` entry
+STUDY = StudyDefinition(
+    Config, run, headline_rows,
+    description="Rank force libraries on held-out instances; GridSearchCV over radii and ridge strength.",
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
 
 
 __all__ = [
+    "STUDY",
     "Cache",
     "Config",
     "Progress",
@@ -665,8 +689,10 @@ __all__ = [
     "harem_candidates",
     "harem_model",
     "harem_setup",
+    "headline_rows",
     "json_ready",
     "main",
+    "read_data",
     "records",
     "report",
     "reproduce",
@@ -677,5 +703,5 @@ __all__ = [
     "strombom_truth",
 ]
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
