@@ -11,7 +11,11 @@ Every study is an entry of :data:`STUDIES`: its ``"module:function"``, where
 ``function(out, quick, n_jobs, verbose)`` runs the study into ``out / <name>`` and returns a result
 with ``out`` (its directory), ``summary`` and ``seconds``, having written ``summary.json`` (what
 the configuration and seeds determine), ``run.json`` (times, paths), ``report.md`` and its
-figures there. Modules are imported only when their study runs.
+figures there. For a study converted to the contract of :mod:`studies._common` the function is
+the ``reproduce`` its :class:`~studies._common.StudyDefinition` generates, and the report's
+headline rows are its ``headline_rows``; the others keep their own ``reproduce`` and their
+readers in :data:`UNCONVERTED_HEADLINES` until they are converted. Modules are imported only
+when their study runs.
 
 :func:`reproduce` runs the studies in turn and writes ``<out>/report.md``, a self-contained
 ``<out>/report.html`` (figures embedded) and ``<out>/studies.json``:
@@ -42,7 +46,7 @@ import re
 import sys
 import time
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -410,7 +414,7 @@ def report_markdown(reproduction: Reproduction, run: dict[str, Any]) -> str:
     lines.append("")
     headlines = [
         (name, row) for name, outcome in reproduction.outcomes.items() if outcome.ok
-        for row in headline_rows(name, outcome.result.summary)
+        for row in headline_rows(name, outcome.result.summary, getattr(outcome.result, "config", None))
     ]
     if headlines:
         lines += ["## The thesis's numbers beside ours", "", "| study | quantity | thesis | ours |", "|---|---|---|---|"]
@@ -448,14 +452,6 @@ def _num(value: Any, digits: int = 2) -> str:
     return str(value)
 
 
-def _heuristic(s: dict[str, Any]) -> list[tuple[str, str, str]]:
-    limits = {r["time_limit"] for r in s["rows"]}
-    limit = 500 if 500 in limits else min(limits)  # the thesis's time limit when it was run
-    rows = [r for r in s["rows"] if r["time_limit"] == limit]
-    ours = ", ".join(f"N={r['n_sheep']}: {r['success_rate']:.2f}" for r in rows)
-    return [(f"heuristic dog, success within {limit} steps", "succeeds (Strömbom et al. 2014)", ours)]
-
-
 def _harem(s: dict[str, Any]) -> list[tuple[str, str, str]]:
     t = s["thesis"]
 
@@ -473,30 +469,6 @@ def _harem(s: dict[str, Any]) -> list[tuple[str, str, str]]:
 def _ablation(s: dict[str, Any]) -> list[tuple[str, str, str]]:
     needed = s["harem"]["needed_terms"]["rmse"]
     return [("harem terms needed (held-out RMSE)", "attraction removable (§4.5)", ", ".join(needed))]
-
-
-def _model_selection(s: dict[str, Any]) -> list[tuple[str, str, str]]:
-    h = s["harem"]
-    best = h["comparison"][0]
-    return [("best library on held-out rollouts", "six terms, attraction dropped by eye",
-             f"{h['ranking'][0]} (RMSE {best['rmse_mean']:.2f} BL; true library rank {h['true_library_rank']})")]
-
-
-def _time_varying(s: dict[str, Any]) -> list[tuple[str, str, str]]:
-    return [("change point recovered (max error over seeds, s)", "not in the thesis",
-             f"{s['max_abs_change_error_s']:.3f} ({s['seeds_within_0.5_s']} of {len(s['rows'])} seeds within 0.5 s)")]
-
-
-def _nonlinear(s: dict[str, Any]) -> list[tuple[str, str, str]]:
-    r = s["radii"]
-    fitted = r["fitted"][max(r["fitted"], key=int)]
-    ours = ", ".join(f"{k} {v:.2f}" for k, v in fitted.items())
-    rows = [("zone radii (BL)", "4, 7, 9, 10 by hand (§4.3.1)", ours)]
-    matching = {row["fit"]: row for row in s["matching"]["rows"]}
-    if "matched" in matching:
-        rows.append(("held-out rollout RMSE, velocity fit -> trajectory matching (BL)", "not in the thesis",
-                     f"{matching['velocity fit']['heldout_rollout_rmse']:.3f} -> {matching['matched']['heldout_rollout_rmse']:.3f}"))
-    return rows
 
 
 def _fish(s: dict[str, Any]) -> list[tuple[str, str, str]]:
@@ -522,18 +494,27 @@ def _bc_generalisation(s: dict[str, Any]) -> list[tuple[str, str, str]]:
     return rows
 
 
-HEADLINES: dict[str, Any] = {
-    "heuristic": _heuristic, "harem": _harem, "ablation": _ablation, "model_selection": _model_selection,
-    "time_varying": _time_varying, "nonlinear": _nonlinear, "fish": _fish,
+#: the headline readers of the studies not yet converted to the study contract of
+#: :mod:`studies._common`; a converted study has its ``headline_rows`` beside it
+UNCONVERTED_HEADLINES: dict[str, Callable[[dict[str, Any]], list[tuple[str, str, str]]]] = {
+    "harem": _harem, "ablation": _ablation, "fish": _fish,
     "bc_learning_curve": _bc_learning_curve, "bc_generalisation": _bc_generalisation,
 }
 
 
-def headline_rows(name: str, summary: dict[str, Any]) -> list[tuple[str, str, str]]:
-    """``(quantity, thesis, ours)`` rows of a study: its module's ``headline_rows(summary)`` if it
-    has one, else the reader in :data:`HEADLINES`; none when the summary lacks the numbers."""
-    module = STUDIES[name].entry.partition(":")[0] if name in STUDIES else ""
-    reader = getattr(sys.modules.get(module), "headline_rows", None) or HEADLINES.get(name)
+def headline_rows(name: str, summary: dict[str, Any], config: Any = None) -> list[tuple[str, str, str]]:
+    """``(quantity, thesis, ours)`` rows of a study for the combined report.
+
+    The reader is the ``headline_rows(summary)`` of the study's module: the module of
+    ``config`` (the result's configuration) when given, else of the study's entry in
+    :data:`STUDIES`; for a study without one, its reader in :data:`UNCONVERTED_HEADLINES`. No
+    rows when the summary lacks the numbers.
+    """
+    if config is not None:
+        module = type(config).__module__
+    else:
+        module = STUDIES[name].entry.partition(":")[0] if name in STUDIES else ""
+    reader = getattr(sys.modules.get(module), "headline_rows", None) or UNCONVERTED_HEADLINES.get(name)
     if reader is None:
         return []
     try:

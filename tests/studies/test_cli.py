@@ -1,0 +1,152 @@
+"""The generated command lines of the converted studies accept what their own parsers accepted.
+
+For every study converted to the contract of :mod:`studies._common`, ``BEFORE`` holds the options
+of its ``--help`` before the conversion, as they stand in the usage line (name, metavar, nargs,
+choices), and ``ADDED`` the options the generated parser adds (the Config's other fields). The
+defaults before the conversion, and what each old option sets, are pinned too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+import pytest
+
+from studies._common import from_arguments
+
+BEFORE = {
+    "heuristic": [
+        "--out DIR", "--quick", "--sizes N [N ...]", "--episodes EPISODES", "--seed SEED",
+        "--limits STEPS [STEPS ...]", "--n-jobs N_JOBS", "--quiet",
+    ],
+    "nonlinear": [
+        "--out DIR", "--quick", "--starts STARTS", "--seed SEED", "--scans SWEEPS [SWEEPS ...]",
+        "--horizon FRAMES", "--stride FRAMES", "--test INSTANCE [INSTANCE ...]", "--literal", "--quiet",
+    ],
+    "time_varying": [
+        "--out DIR", "--quick", "--seeds SEED [SEED ...]", "--n-jobs N_JOBS", "--quiet", "--benchmark", "--json",
+        "--frames T", "--terms K", "--runs RUNS", "--seed SEED",
+        "--methods {clarabel,cvxpy} [{clarabel,cvxpy} ...]", "--penalties {tv,l2} [{tv,l2} ...]",
+    ],
+    "model_selection": [
+        "--out DIR", "--quick", "--seed SEED", "--n-jobs N_JOBS", "--no-harem", "--no-sheep", "--fresh", "--quiet",
+    ],
+}
+
+ADDED = {
+    "heuristic": [],
+    "nonlinear": ["--n-jobs N_JOBS", "--data FILE.csv", "--fps FPS"],
+    "time_varying": [
+        "--duration S", "--change-at S", "--individual {mare1,mare2,mare3,mare4,mare5,mare6}",
+        "--factors F [F ...]", "--fps FPS",
+    ],
+    "model_selection": [
+        "--data FILE.csv", "--fps FPS", "--alphas ALPHA [ALPHA ...]", "--radii BL [BL ...]",
+        "--sheep-radii M [M ...]", "--sheep-dog-radii M [M ...]", "--candidates NAME [NAME ...]",
+    ],
+}
+
+#: the Config of an empty command line, before the conversion (the old parsers' defaults)
+DEFAULTS = {
+    "heuristic": dict(out="results/heuristic", quick=False, flock_sizes=(5, 25, 50, 100, 150), n_episodes=125,
+                      seed=0, time_limits=(500, 1500), n_jobs=1, verbose=True),
+    "nonlinear": dict(out="results/nonlinear", quick=False, starts=8, seed=0, scans=(0, 1), horizon=30,
+                      stride=60, test=("0", "3", "6", "9"), literal=False, verbose=True),
+    "time_varying": dict(out="results/time_varying", quick=False, seeds=tuple(range(10)), n_jobs=1, verbose=True),
+    "model_selection": dict(out="results/model_selection", quick=False, seed=0, n_jobs=1, harem=True, sheep=True,
+                            cache=True, verbose=True),
+}
+
+#: every old option given, and the settings it made before the conversion
+GIVEN = {
+    "heuristic": (
+        "--out d --quick --sizes 3 4 --episodes 7 --seed 2 --limits 9 --n-jobs 2 --quiet",
+        dict(out="d", quick=True, flock_sizes=(3, 4), n_episodes=7, seed=2, time_limits=(9,), n_jobs=2,
+             verbose=False),
+    ),
+    "nonlinear": (
+        "--out d --quick --starts 3 --seed 1 --scans 0 2 --horizon 10 --stride 5 --test 1 2 --literal --quiet",
+        dict(out="d", quick=True, starts=3, seed=1, scans=(0, 2), horizon=10, stride=5, test=("1", "2"),
+             literal=True, verbose=False),
+    ),
+    "time_varying": (
+        "--out d --quick --seeds 4 5 --n-jobs 2 --quiet",
+        dict(out="d", quick=True, seeds=(4, 5), n_jobs=2, verbose=False),
+    ),
+    "model_selection": (
+        "--out d --quick --seed 3 --n-jobs 2 --no-harem --no-sheep --fresh --quiet",
+        dict(out="d", quick=True, seed=3, n_jobs=2, harem=False, sheep=False, cache=False, verbose=False),
+    ),
+}
+
+#: a bad value on each study's command line and the message it is refused with
+REFUSED = {
+    "heuristic": ("--episodes 0", "n_episodes must be a positive integer, got 0"),
+    "nonlinear": ("--starts 0", "starts must be a positive integer, got 0"),
+    "time_varying": ("--seeds -1", "seeds must be a non-empty sequence of non-negative integers, got (-1,)"),
+    "model_selection": ("--n-jobs 0", "n_jobs must be a non-zero integer, got 0"),
+}
+
+
+def usage(parser: argparse.ArgumentParser) -> list[str]:
+    """Every option of ``parser`` as its usage line shows it (``--sizes N [N ...]``), but ``-h``."""
+    formatter = parser._get_formatter()
+    shown = []
+    for action in parser._actions:
+        if isinstance(action, argparse._HelpAction):
+            continue
+        option = action.option_strings[-1]
+        if action.nargs == 0:
+            shown.append(option)
+        else:
+            metavar = formatter._get_default_metavar_for_optional(action)
+            shown.append(f"{option} {formatter._format_args(action, metavar)}")
+    return shown
+
+
+def study(name: str):
+    return importlib.import_module(f"studies.{name}").STUDY
+
+
+@pytest.mark.parametrize("name", sorted(BEFORE))
+def test_the_generated_parser_lists_the_options_of_before_and_the_added_ones(name):
+    options = usage(study(name).parser())
+    assert [o for o in BEFORE[name] if o not in options] == []
+    assert sorted(set(options) - set(BEFORE[name])) == sorted(ADDED[name])
+    assert len(options) == len(set(options))
+
+
+@pytest.mark.parametrize("name", sorted(BEFORE))
+def test_the_defaults_and_the_meaning_of_every_old_option_stay(name):
+    definition = study(name)
+    parser = definition.parser()
+    empty = from_arguments(definition.config, parser.parse_args([]))
+    assert {k: getattr(empty, k) for k in DEFAULTS[name]} == DEFAULTS[name]
+    assert empty == definition.config()
+    argv, expected = GIVEN[name]
+    given = from_arguments(definition.config, parser.parse_args(argv.split()))
+    assert {k: getattr(given, k) for k in expected} == expected
+
+
+@pytest.mark.parametrize("name", sorted(REFUSED))
+def test_bad_values_are_refused_with_exit_status_2(name, tmp_path, capsys):
+    argv, message = REFUSED[name]
+    assert study(name).main([*argv.split(), "--out", str(tmp_path / name), "--quiet"]) == 2
+    assert f"studies.{name}: error: {message}" in capsys.readouterr().err
+    assert not (tmp_path / name).exists()  # refused before anything is written
+
+
+def test_the_benchmark_options_of_time_varying():
+    from studies.time_varying import BenchmarkSettings
+
+    parser = study("time_varying").parser()
+    arguments = parser.parse_args("--benchmark --json --frames 500 --terms 3 --runs 1 --seed 4 --methods cvxpy "
+                                  "--penalties l2".split())
+    assert arguments.benchmark
+    assert from_arguments(BenchmarkSettings, arguments) == BenchmarkSettings(
+        as_json=True, frames=500, terms=3, runs=1, seed=4, methods=("cvxpy",), penalties=("l2",))
+    assert from_arguments(BenchmarkSettings, parser.parse_args([])) == BenchmarkSettings(
+        as_json=False, frames=10_000, terms=6, runs=3, seed=0, methods=("clarabel", "cvxpy"), penalties=("tv", "l2"))
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--methods", "scipy"])
