@@ -282,11 +282,13 @@ def check_design(
 def _fit_data(
     estimator: Any, X: Any, y: Any, sample_weight: Any
 ) -> tuple[FloatArray, FloatArray, FloatArray | None, tuple[str, ...]]:
-    """An estimator's ``fit`` input, checked: scikit-learn's ``validate_data``, then :func:`check_design`.
+    """What an estimator's ``fit`` starts with: its hyper-parameters, then its input, checked.
 
-    Sets ``n_features_in_`` (and ``feature_names_in_`` for a DataFrame) on ``estimator``, and
+    Calls ``estimator._check_hyperparameters()``, scikit-learn's ``validate_data`` (which sets
+    ``n_features_in_``, and ``feature_names_in_`` for a DataFrame) and :func:`check_design`;
     returns ``X``, ``y``, ``sample_weight`` and the column names for the messages.
     """
+    estimator._check_hyperparameters()
     X, y = validate_data(estimator, X, y, dtype=np.float64, ensure_all_finite=False, y_numeric=True)
     names = _feature_names(X.shape[1], getattr(estimator, "feature_names_in_", None))
     X, y, sample_weight = check_design(X, y, sample_weight, feature_names=names)

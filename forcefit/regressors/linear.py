@@ -173,7 +173,6 @@ class NonNegativeLinearModel(RegressorMixin, BaseEstimator):
         SolverError
             The solver did not reach an optimal solution.
         """
-        self._check_hyperparameters()
         X, y, sample_weight, names = _fit_data(self, X, y, sample_weight)
         result = self._solve([(X, y, sample_weight)], names, "raise", lambda b: "")
         self.coef_ = result.coef[0]

@@ -775,11 +775,11 @@ class TimeVaryingCoefficients(RegressorMixin, BaseEstimator):
         Raises
         ------
         ValueError
-            Bad input or hyper-parameters; a design column that is identically zero.
+            Bad input, times or hyper-parameters; a design column that is identically zero;
+            fewer time steps than the cross-validation needs.
         SolverError
-            The solver did not reach an optimal solution.
+            CLARABEL did not solve a fit (the message has its status).
         """
-        self._check_hyperparameters()
         X, y, w, names = _fit_data(self, X, y, sample_weight)
         time = _check_time(time, X.shape[0])
         positive = slice(None) if w is None else w > 0
