@@ -80,13 +80,13 @@ from studies._common import (
     Result,
     StudyConfig,
     StudyDefinition,
+    data_setting,
     file_digest,
     fmt,
+    fps_setting,
     json_ready,
     non_negative_int,
     non_negative_numbers,
-    optional,
-    positive_number,
     records,
     setting,
     start,
@@ -264,13 +264,11 @@ class Config(StudyConfig):
 
     quick: bool = setting(False, quick=True,
                           help="four 8 s harem instances, four short sheep episodes, small grids")
-    data: str | Path | None = setting(
-        None, metavar="FILE.csv", omit_default=True,
-        help="long CSV instance,frame,id,role,x,y[,fps] whose instances replace the built-in data of "
-        "every part that runs (--no-sheep: rank the harem candidates only) (default: the built-in data)",
+    data: str | Path | None = data_setting(
+        "whose instances replace the built-in data of every part that runs (--no-sheep: rank the harem "
+        "candidates only)", "the built-in data",
     )
-    fps: float | None = setting(None, check=optional(positive_number), omit_default=True,
-                                help="frame rate of a --data CSV without an fps column")
+    fps: float | None = fps_setting()
     seed: int = setting(0, check=non_negative_int, help="seed of the quick harem and the sheep episodes")
     harem: bool = setting(True, help="skip the harem part")
     sheep: bool = setting(True, help="skip the sheep part")

@@ -83,12 +83,12 @@ from studies._common import (
     StudyConfig,
     StudyDefinition,
     at_most,
+    data_setting,
     file_digest,
+    fps_setting,
     non_negative_int,
     non_negative_ints,
-    optional,
     positive_int,
-    positive_number,
     read_cell,
     run_cells,
     setting,
@@ -139,13 +139,11 @@ class NonlinearConfig(StudyConfig):
     study: ClassVar[str] = "nonlinear"
 
     quick: bool = setting(False, quick=True, help="a small harem (4 instances of 6 s), for tests")
-    data: str | Path | None = setting(
-        None, metavar="FILE.csv", omit_default=True,
-        help="long CSV instance,frame,id,role,x,y[,fps] of a herder and its followers in body lengths, fitted "
-        "instead of the synthetic harem (--test names its held-out instances) (default: the synthetic harem)",
+    data: str | Path | None = data_setting(
+        "of a herder and its followers in body lengths, fitted instead of the synthetic harem (--test names "
+        "its held-out instances)", "the synthetic harem",
     )
-    fps: float | None = setting(None, check=optional(positive_number), omit_default=True,
-                                help="frame rate of a --data CSV without an fps column")
+    fps: float | None = fps_setting()
     starts: int = setting(8, quick=at_most(2), check=positive_int,
                           help="random starts of the radius search, per strategy")
     seed: int = setting(0, check=non_negative_int, help="seed of the starts")
@@ -399,10 +397,10 @@ def _markdown(result: Result, description: str) -> str:
         f"{summary['matching']['heldout_rollout_rmse_velocity_fit']:.4f} -> "
         f"{summary['matching']['heldout_rollout_rmse_matched']:.4f} BL ({100 * change:+.1f} %), "
         f"lower in {summary['matching']['heldout_instances_lower']} of "
-        f"{summary['matching']['heldout_instances']} held-out instances. "
-        "The generator puts white noise on the mares' velocities, for which the velocity fit is "
-        "the least-squares estimator of the true coefficients; window rollouts also integrate "
-        "that noise.",
+        f"{summary['matching']['heldout_instances']} held-out instances."
+        + (" The generator puts white noise on the mares' velocities, for which the velocity fit is "
+           "the least-squares estimator of the true coefficients; window rollouts also integrate "
+           "that noise." if summary["radii"]["true"] is not None else ""),
         "",
         "![matching](matching.png)",
         "",

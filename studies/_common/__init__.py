@@ -45,8 +45,8 @@ A study module is *converted* to the contract when it has:
 5. Its options from before the conversion (``python -m studies.<name> --help``), and the ones it
    adds, are listed in ``tests/studies/test_cli.py``, and that test passes: the same names,
    metavars, nargs, choices and defaults, refused values with the same messages.
-6. A study that fits data takes ``data`` (a long CSV read with :func:`forcefit.data.read_csv`,
-   ``omit_default=True``) and ``fps`` for a CSV without an fps column.
+6. A study that fits data takes ``data = data_setting(...)`` (a long CSV read with
+   :func:`forcefit.data.read_csv`) and ``fps = fps_setting()`` for a CSV without an fps column.
 7. Measured results are on its page, ``docs/studies/<name>.md``, not in its docstrings.
 """
 
@@ -75,7 +75,9 @@ from studies._common.config import (
     Setting,
     StudyConfig,
     at_most,
+    data_setting,
     first,
+    fps_setting,
     setting,
     settings,
 )
@@ -119,10 +121,12 @@ __all__ = [
     "add_arguments",
     "at_most",
     "build_parser",
+    "data_setting",
     "digest",
     "file_digest",
     "first",
     "fmt",
+    "fps_setting",
     "from_arguments",
     "is_integer",
     "is_number",

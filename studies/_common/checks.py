@@ -104,22 +104,3 @@ positive_ints = sequence_of(positive_int)
 non_negative_ints = sequence_of(non_negative_int)
 positive_numbers = sequence_of(positive_number)
 non_negative_numbers = sequence_of(non_negative_number)
-
-__all__ = [
-    "Check",
-    "is_integer",
-    "is_number",
-    "items_of",
-    "non_negative_int",
-    "non_negative_ints",
-    "non_negative_number",
-    "non_negative_numbers",
-    "nonzero_int",
-    "one_of",
-    "optional",
-    "positive_int",
-    "positive_ints",
-    "positive_number",
-    "positive_numbers",
-    "sequence_of",
-]

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, ClassVar, Self
 
-from studies._common.checks import items_of, nonzero_int, one_of
+from studies._common.checks import items_of, nonzero_int, one_of, optional, positive_number
 from studies._common.output import json_ready
 from studies._common.progress import log
 
@@ -117,6 +117,22 @@ def setting(
         option=option, metavar=metavar, nargs=nargs, parse=parse, omit_default=omit_default,
     )
     return field(default=default, metadata={METADATA_KEY: meta})
+
+
+def data_setting(what: str, instead: str) -> Any:
+    """The ``data`` setting of a study that fits data: a long CSV (:func:`forcefit.data.read_csv`).
+
+    ``what`` says what the file must hold, ``instead`` what the study fits without it; the
+    setting is left out of the record at its default (None).
+    """
+    return setting(None, metavar="FILE.csv", omit_default=True,
+                   help=f"long CSV instance,frame,id,role,x,y[,fps] {what} (default: {instead})")
+
+
+def fps_setting() -> Any:
+    """The ``fps`` setting beside :func:`data_setting`: the frame rate of a CSV without an fps column."""
+    return setting(None, check=optional(positive_number), omit_default=True,
+                   help="frame rate of a --data CSV without an fps column")
 
 
 class at_most:
@@ -298,8 +314,10 @@ __all__ = [
     "Setting",
     "StudyConfig",
     "at_most",
+    "data_setting",
     "default_of",
     "first",
+    "fps_setting",
     "setting",
     "settings",
 ]

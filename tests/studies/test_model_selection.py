@@ -116,3 +116,25 @@ def test_bad_settings_are_named():
     with pytest.raises(ValueError, match=r"radii must lie in \(0, 7.0\) BL"):
         Config(radii=(3.0, 8.0)).validate()
     assert model_selection.harem_candidates()["six terms"] == model_selection.harem_model().library
+
+
+def test_a_users_csv_replaces_the_built_in_data(tmp_path, capsys):
+    from forcefit.data import write_csv
+    from forcefit.synthetic import harem
+
+    data, _ = harem(n_instances=4, durations=[8.0] * 4, seed=0)  # the quick harem, as a user's file
+    csv = tmp_path / "herd.csv"
+    write_csv(data, csv)
+    argv = ["--quick", "--no-sheep", "--candidates", "six terms", "inertia only", "--alphas", "0", "--radii", "4",
+            "--quiet"]
+    assert main([*argv, "--out", str(tmp_path / "built_in")]) == 0
+    assert main([*argv, "--data", str(csv), "--out", str(tmp_path / "csv")]) == 0
+    built_in, own = (json.loads((tmp_path / d / "summary.json").read_text())["harem"] for d in ("built_in", "csv"))
+    assert own["comparison"] == built_in["comparison"] and own["ranking"] == ["six terms", "inertia only"]
+    assert own["data"] == "herd.csv: 4 instances" and own["true_library"] is None and own["true_library_rank"] is None
+    assert json.loads((tmp_path / "csv" / "summary.json").read_text())["config"]["data"] == str(csv)
+    assert "Best by AIC: six terms" in (tmp_path / "csv" / "report.md").read_text()
+    assert "data" not in json.loads((tmp_path / "built_in" / "summary.json").read_text())["config"]
+    assert main(["--data", str(tmp_path / "missing.csv"), "--no-sheep", "--out", str(tmp_path / "x"), "--quiet"]) == 2
+    assert "studies.model_selection: error:" in capsys.readouterr().err
+    assert model_selection.headline_rows({"harem": own})[0][2] == "six terms (RMSE 1.28 BL)"
