@@ -7,7 +7,8 @@
                                 [--quiet]
     python -m studies list
 
-See :mod:`studies.reproduce`.
+See :mod:`studies.reproduce`. Each study also runs on its own, ``python -m studies.<name>``,
+with the command line its Config generates (``--help`` lists the options and their defaults).
 """
 
 import sys
