@@ -428,6 +428,21 @@ class RowConstants:
             self._cache[name] = function()
         return self._cache[name]
 
+    def _others(self, k: int) -> tuple[np.ndarray, FloatArray, np.ndarray, FloatArray]:
+        """Of instance ``k``'s rows: the other followers (m, N - 1), the offsets to them (zero
+        where absent), whether they are present, and the distances."""
+        p = self.parts[k]
+        n_agents = p.positions.shape[1]
+        others = np.array(
+            [[j for j in range(n_agents) if j != i] for i in range(n_agents)], dtype=np.intp
+        ).reshape(n_agents, n_agents - 1)
+        nb = others[p.a]  # (m, N - 1)
+        offset = p.positions[p.t, p.a][:, None, :] - p.positions[p.t[:, None], nb]
+        present = np.isfinite(offset).all(axis=-1)
+        offset = np.where(present[..., None], offset, 0.0)
+        d = np.sqrt(np.einsum("mjk,mjk->mj", offset, offset))
+        return nb, offset, present, d
+
     def focal(self, attribute: str) -> FloatArray:
         """(M, 2) values of ``positions`` or ``previous_velocity`` at the rows."""
         return self._per_row(
@@ -468,18 +483,8 @@ class RowConstants:
 
         def compute() -> dict[str, FloatArray]:
             blocks = []
-            for p in self.parts:
-                n_agents = p.positions.shape[1]
-                others = np.array(
-                    [[j for j in range(n_agents) if j != i] for i in range(n_agents)], dtype=np.intp
-                ).reshape(n_agents, n_agents - 1)
-                nb = others[p.a]  # (m, N - 1)
-                xi = p.positions[p.t, p.a]
-                xj = p.positions[p.t[:, None], nb]
-                offset = xi[:, None, :] - xj
-                present = np.isfinite(offset).all(axis=-1)
-                offset = np.where(present[..., None], offset, 0.0)
-                d = np.sqrt(np.einsum("mjk,mjk->mj", offset, offset))
+            for k, p in enumerate(self.parts):
+                nb, offset, present, d = self._others(k)
                 u = unit_vectors(offset, d)
                 velocity = np.where(present[..., None], p.previous_velocity[p.t[:, None], nb], 0.0)
                 blocks.append(
@@ -509,17 +514,9 @@ class RowConstants:
 
         def compute() -> tuple[FloatArray, FloatArray]:
             distances, headings = [], []
-            for p in self.parts:
-                n_agents = p.positions.shape[1]
+            for k, p in enumerate(self.parts):
                 m = len(p.t)
-                others = np.array(
-                    [[j for j in range(n_agents) if j != i] for i in range(n_agents)], dtype=np.intp
-                ).reshape(n_agents, n_agents - 1)
-                nb = others[p.a]
-                offset = p.positions[p.t, p.a][:, None, :] - p.positions[p.t[:, None], nb]
-                present = np.isfinite(offset).all(axis=-1)
-                offset = np.where(present[..., None], offset, 0.0)
-                d = np.sqrt(np.einsum("mjk,mjk->mj", offset, offset))
+                nb, _, present, d = self._others(k)
                 # nearest moving neighbour (moving over the previous step), ties to the lower index
                 eligible = present & p.moving_before[p.t[:, None], nb]
                 dd = np.where(eligible, d, np.inf)
