@@ -246,7 +246,8 @@ def test_refusals_of_other_bad_input(tmp_path, capsys):
     # an error of forcefit's reader (two herders) comes out the same way
     rows = _frames("a", [("S", "herder"), ("T", "herder"), ("m1", "follower")])
     assert main(["--data", str(_write(tmp_path, rows, "two.csv")), "--quiet"]) == 2
-    assert "studies.harem: error: instance 'a' has more than one herder" in capsys.readouterr().err
+    err = capsys.readouterr().err  # the reader's message names the file
+    assert err.startswith("studies.harem: error: ") and "two.csv': instance 'a' has more than one herder" in err
     assert main(["--data", str(path), "--quick", "--quiet"]) == 2
     assert "quick selects the small synthetic harem" in capsys.readouterr().err
     assert main(["--width", "-1", "--quiet"]) == 2
