@@ -6,7 +6,9 @@ The thesis's pipeline, in the order these functions are usually applied:
    stabilisation, from stationary objects tracked as agents (the thesis tracked two rocks);
 2. :func:`to_body_lengths` -- express positions in body lengths (the thesis used the stallion's);
 3. :func:`fill_gaps` -- bridge short tracking gaps by linear interpolation, never long ones;
-4. :func:`lowpass` -- a second-order Butterworth low-pass filter, forwards and backwards;
+4. :func:`lowpass` -- a second-order Butterworth low-pass filter, forwards and backwards, at a
+   cut-off chosen for the species and the tracking (:func:`residual_cutoff` chooses it from the
+   data by Winter's residual analysis);
 5. :func:`moving_mask` -- which individuals and frames enter a fit: individuals that move less
    than 2 BL during an instance are left out, and so are frames in which an individual stands.
 
@@ -33,11 +35,14 @@ __all__ = [
     "DEFAULT_CUTOFF_HZ",
     "MIN_DISPLACEMENT_BL",
     "MIN_SPEED_BL_PER_S",
+    "CutoffChoice",
     "MovingMask",
+    "complete_pieces",
     "correct_drift",
     "fill_gaps",
     "lowpass",
     "moving_mask",
+    "residual_cutoff",
     "to_body_lengths",
 ]
 
@@ -151,6 +156,95 @@ def lowpass(
     shape = traj.positions.shape
     filtered = _filtfilt_runs(traj.positions.reshape(shape[0], -1), b, a)
     return traj.replace(positions=filtered.reshape(shape))
+
+
+@dataclass(frozen=True)
+class CutoffChoice:
+    """Winter's residual analysis of a low-pass filter's cut-off (see :func:`residual_cutoff`).
+
+    Attributes
+    ----------
+    cutoff : float
+        Chosen cut-off, Hz.
+    noise_rms : float
+        Estimated RMS of the tracking noise, in the positions' units.
+    cutoffs, residuals : ndarray of shape (n_cutoffs,)
+        The cut-offs tried (Hz) and the RMS residual between raw and filtered positions at each.
+    slope : float
+        Slope of the noise line ``noise_rms + slope * f`` fitted to the residuals of the upper
+        half of the cut-offs.
+    """
+
+    cutoff: float
+    noise_rms: float
+    cutoffs: FloatArray
+    residuals: FloatArray
+    slope: float
+
+
+def residual_cutoff(
+    data: Trajectories | TrajectorySet, order: int = 2, n_cutoffs: int = 45
+) -> CutoffChoice:
+    """Choose the cut-off of :func:`lowpass` by residual analysis (Winter, *Biomechanics and Motor
+    Control of Human Movement*, section 2.4.4.3).
+
+    For cut-offs ``f`` from 2 % to 90 % of the Nyquist frequency, the RMS residual
+    ``R(f) = rms(x - lowpass(x, f))`` over all finite coordinates is computed. Above the signal's
+    bandwidth the filter removes only noise, and ``R`` falls linearly to zero at the Nyquist
+    frequency; a straight line fitted to the upper half of the cut-offs therefore has the noise
+    RMS as its intercept. The chosen cut-off is where ``R`` falls to that level (linear
+    interpolation between the grid points): below it the filter removes signal as well as noise,
+    above it noise is kept.
+
+    Parameters
+    ----------
+    data : Trajectories or TrajectorySet
+        Unfiltered positions (gaps filled or split, not bridged), all at one frame rate.
+    order : int, default 2
+        Order of the Butterworth filter.
+    n_cutoffs : int, default 45
+        Number of cut-offs tried (at least 4).
+
+    Returns
+    -------
+    CutoffChoice
+
+    Raises
+    ------
+    ValueError
+        When the instances have different frame rates, or the residuals show no noise level
+        (then give the cut-off by hand).
+    """
+    if not isinstance(data, TrajectorySet):
+        data = TrajectorySet([_check_trajectories(data, "data")])
+    if isinstance(n_cutoffs, bool) or not isinstance(n_cutoffs, int | np.integer) or n_cutoffs < 4:
+        raise ValueError(f"n_cutoffs must be an integer of at least 4, got {n_cutoffs!r}")
+    rates = {t.fps for t in data}
+    if len(rates) != 1:
+        raise ValueError(f"residual_cutoff needs one frame rate, got {sorted(rates)}")
+    nyquist = rates.pop() / 2
+    cutoffs = np.linspace(0.02, 0.9, n_cutoffs) * nyquist
+    raw = [t.positions for t in data]
+    residuals = np.empty(n_cutoffs)
+    for k, f in enumerate(cutoffs):
+        filtered = lowpass(data, cutoff=float(f), order=order)
+        diff = np.concatenate(
+            [(s.positions - r).ravel() for s, r in zip(filtered, raw, strict=True)]
+        )
+        diff = diff[np.isfinite(diff)]
+        residuals[k] = math.sqrt(float(np.mean(diff**2)))
+    upper = cutoffs >= 0.5 * nyquist
+    slope, intercept = (float(v) for v in np.polyfit(cutoffs[upper], residuals[upper], 1))
+    below = np.flatnonzero(residuals <= intercept)
+    if intercept <= 0 or below.size == 0 or below[0] == 0:
+        raise ValueError(
+            "the residual analysis found no tracking-noise level to choose a cut-off from "
+            f"(intercept {intercept:.3g}); give the cut-off explicitly"
+        )
+    k = int(below[0])
+    f0, f1, r0, r1 = cutoffs[k - 1], cutoffs[k], residuals[k - 1], residuals[k]
+    cutoff = float(f0 + (r0 - intercept) / (r0 - r1) * (f1 - f0))
+    return CutoffChoice(cutoff, intercept, cutoffs, residuals, slope)
 
 
 # --------------------------------------------------------------------------------------------
@@ -278,6 +372,50 @@ def fill_gaps(
             (s, n) for s, n in zip(start, length_of, strict=True) if n >= min_frames
         )
     ]
+    return TrajectorySet(pieces)
+
+
+def complete_pieces(
+    traj: Trajectories | TrajectorySet,
+    max_gap: int,
+    on_long_gap: Literal["split", "keep"] = "split",
+    min_frames: int = 12,
+) -> TrajectorySet:
+    """The usable pieces of a recording: short gaps filled, long ones split, incomplete ends cut.
+
+    :func:`fill_gaps` bridges gaps of at most ``max_gap`` frames and splits the recording at
+    longer ones (or keeps them missing); then the frames at both ends of every piece in which
+    some agent is missing (an animal not yet found, or lost for good) are cut, and pieces left
+    shorter than ``min_frames`` are dropped (:func:`lowpass` filters runs of more than 9 frames
+    at order 2).
+
+    Parameters
+    ----------
+    traj : Trajectories or TrajectorySet
+    max_gap : int
+        Longest gap (frames) bridged by linear interpolation.
+    on_long_gap : {"split", "keep"}, default "split"
+    min_frames : int, default 12
+
+    Returns
+    -------
+    TrajectorySet
+        The pieces (instance labels as :func:`fill_gaps` gives them); empty when none is left.
+    """
+    if on_long_gap not in ("split", "keep"):
+        raise ValueError(f"on_long_gap must be 'split' or 'keep', got {on_long_gap!r}")
+    filled = fill_gaps(traj, max_gap, on_long_gap=on_long_gap, min_frames=min_frames)  # type: ignore[call-overload]
+    pieces = []
+    for piece in filled if isinstance(filled, TrajectorySet) else [filled]:
+        complete = np.isfinite(piece.positions).all(axis=(1, 2))
+        if not complete.any():
+            continue
+        first = int(np.argmax(complete))
+        last = piece.n_frames - int(np.argmax(complete[::-1]))
+        if last - first < min_frames:
+            continue
+        whole = (first, last) == (0, piece.n_frames)
+        pieces.append(piece if whole else piece.select(frames=slice(first, last)))
     return TrajectorySet(pieces)
 
 

@@ -12,10 +12,12 @@ from forcefit.data import Trajectories, TrajectorySet
 from forcefit.preprocess import (
     DEFAULT_CUTOFF_HZ,
     MovingMask,
+    complete_pieces,
     correct_drift,
     fill_gaps,
     lowpass,
     moving_mask,
+    residual_cutoff,
     to_body_lengths,
 )
 
@@ -353,3 +355,46 @@ def test_moving_mask_missing_frames_are_false():
     positions[5, 2] = np.nan
     mask = moving_mask(traj.replace(positions=positions))
     assert not mask.frames[4:6, 2].any() and mask.frames[6, 2]
+
+
+# -- the residual analysis of the cut-off -----------------------------------------------------
+def test_residual_cutoff_recovers_the_noise_level():
+    rng = np.random.default_rng(0)
+    t = np.arange(600) / 30.0
+    signal = np.stack([5 * np.sin(np.pi * t), 3 * np.cos(0.6 * np.pi * t)], axis=-1)
+    for sigma in (0.02, 0.05):
+        positions = signal[:, None, :] + sigma * rng.normal(size=(600, 1, 2))
+        choice = residual_cutoff(Trajectories(positions, 30.0))
+        assert 0.8 * sigma < choice.noise_rms < 1.3 * sigma
+        assert 0.5 < choice.cutoff < 5.0  # above the 0.5 Hz signal, far below Nyquist
+        assert choice.cutoffs.shape == choice.residuals.shape == (45,)
+        assert np.all(np.diff(choice.residuals) < 0)  # filtering less leaves less residual
+
+
+def test_residual_cutoff_refuses_mixed_frame_rates_and_noiseless_data():
+    t = np.arange(300) / 30.0
+    smooth = np.stack([np.sin(t), np.cos(t)], axis=-1)[:, None, :]
+    mixed = TrajectorySet([Trajectories(smooth, 30.0, instance="a"),
+                           Trajectories(smooth, 25.0, instance="b")])
+    with pytest.raises(ValueError, match=r"needs one frame rate, got \[25.0, 30.0\]"):
+        residual_cutoff(mixed)
+    with pytest.raises(ValueError, match="found no tracking-noise level"):
+        residual_cutoff(Trajectories(smooth, 30.0))
+    with pytest.raises(ValueError, match="n_cutoffs must be an integer of at least 4"):
+        residual_cutoff(Trajectories(smooth, 30.0), n_cutoffs=2)
+
+
+def test_complete_pieces_fill_split_and_trim():
+    positions = np.cumsum(np.ones((60, 2, 2)), axis=0)
+    positions[:3, 1] = np.nan  # the second animal found late: trimmed
+    positions[20:22, 0] = np.nan  # a short gap: filled
+    positions[40:46, 0] = np.nan  # a long gap: split there
+    pieces = complete_pieces(Trajectories(positions, 30.0), max_gap=3, min_frames=5)
+    assert [p.n_frames for p in pieces] == [37, 14]
+    assert all(np.isfinite(p.positions).all() for p in pieces)
+    np.testing.assert_array_equal(pieces[1].positions, positions[46:])
+    kept = complete_pieces(Trajectories(positions, 30.0), 3, on_long_gap="keep", min_frames=5)
+    assert [p.n_frames for p in kept] == [57]
+    assert len(complete_pieces(Trajectories(positions, 30.0), 3, min_frames=40)) == 0
+    with pytest.raises(ValueError, match="on_long_gap must be 'split' or 'keep'"):
+        complete_pieces(Trajectories(positions, 30.0), 3, on_long_gap="raise")
