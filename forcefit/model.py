@@ -168,6 +168,34 @@ def refine_heading(
     return out, "optimal"
 
 
+def inactive_terms(
+    X: FloatArray, min_activity: float, sample_weight: FloatArray | None = None
+) -> np.ndarray:
+    """The columns of one fit's design rows that barely act: RMS below ``min_activity``.
+
+    :class:`ForceModel` leaves such terms out of that fit (``min_activity``); a search that fits
+    column subsets of a design (:mod:`forcefit.search`) applies the same rule.
+
+    Parameters
+    ----------
+    X : ndarray of shape (n_rows, n_terms)
+        The fit's design rows.
+    min_activity : float
+    sample_weight : ndarray of shape (n_rows,), optional
+        Row weights (the root-mean-square is then weighted).
+
+    Returns
+    -------
+    ndarray of bool, shape (n_terms,)
+    """
+    square = X * X
+    if sample_weight is None:
+        mean_square = square.mean(axis=0)
+    else:
+        mean_square = (sample_weight @ square) / sample_weight.sum()
+    return np.sqrt(mean_square) < min_activity
+
+
 class ForceModel(BaseEstimator):
     """Non-negative force model of followers' motion (thesis eqs. 4.5-4.7).
 
@@ -383,9 +411,7 @@ class ForceModel(BaseEstimator):
         for r in rows:
             X_b = design.X[r]
             w_b = None if weights is None else weights[r]
-            square = X_b * X_b
-            mean_square = square.mean(axis=0) if w_b is None else (w_b @ square) / w_b.sum()
-            weak = np.sqrt(mean_square) < self.min_activity
+            weak = inactive_terms(X_b, self.min_activity, w_b)
             if weak.any():
                 X_b = X_b.copy()
                 X_b[:, weak] = 0.0
@@ -964,4 +990,4 @@ def simulate_models(
     return out
 
 
-__all__ = ["ALL", "ForceModel", "Rollout", "refine_heading", "simulate_models"]
+__all__ = ["ALL", "ForceModel", "Rollout", "inactive_terms", "refine_heading", "simulate_models"]
