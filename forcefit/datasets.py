@@ -6,11 +6,17 @@ time. Write it to the long CSV to try the command line on it::
 
     from forcefit.datasets import load_harem
     load_harem().to_csv("harem.csv")
+
+:func:`zebrafish_path` locates a real recording: eight zebrafish tracked with idtracker.ai, which
+ships with ``trajectorytools`` (``pip install 'herding[fish]'``); read it with
+:func:`forcefit.data.read_idtracker`.
 """
 
 from __future__ import annotations
 
+import importlib.util
 from functools import lru_cache
+from pathlib import Path
 from typing import Literal, overload
 
 from forcefit.data import TrajectorySet
@@ -18,6 +24,8 @@ from forcefit.synthetic import HaremTruth, harem
 
 #: the seed of the example harem
 HAREM_SEED = 0
+#: the zebrafish recording inside trajectorytools
+ZEBRAFISH_FILE = "test_trajectories_idtrackerai.npy"
 
 
 @lru_cache(maxsize=2)
@@ -46,4 +54,36 @@ def load_harem(return_truth: bool = False) -> TrajectorySet | tuple[TrajectorySe
     return (data, truth) if return_truth else data
 
 
-__all__ = ["HAREM_SEED", "load_harem"]
+def zebrafish_path() -> Path:
+    """Path of the zebrafish recording inside the installed ``trajectorytools``.
+
+    Eight zebrafish, 508 frames at 28 fps, in pixels with idtracker.ai's body length: an
+    idtracker.ai trajectories file for :func:`forcefit.data.read_idtracker`. The package is
+    located without being imported (its modules pull in heavy dependencies).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ModuleNotFoundError
+        When trajectorytools is not installed, saying what to install.
+    FileNotFoundError
+        When the installed trajectorytools lacks the file.
+    """
+    spec = importlib.util.find_spec("trajectorytools")
+    if spec is None or spec.origin is None:
+        raise ModuleNotFoundError(
+            "the zebrafish example ships with trajectorytools: pip install 'herding[fish]'"
+        )
+    path = Path(spec.origin).parent / "data" / ZEBRAFISH_FILE
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"trajectorytools is installed but has no {ZEBRAFISH_FILE} at {path}; reinstall it "
+            "(pip install 'herding[fish]')"
+        )
+    return path
+
+
+__all__ = ["HAREM_SEED", "ZEBRAFISH_FILE", "load_harem", "zebrafish_path"]
