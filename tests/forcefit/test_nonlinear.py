@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 from sklearn.exceptions import NotFittedError
 
+from forcefit.data import Trajectories
 from forcefit.library import ForceLibrary, harem
 from forcefit.model import ForceModel
 from forcefit.nonlinear import (
@@ -22,7 +23,6 @@ from forcefit.nonlinear import (
 from forcefit.regressors import SolverError
 from forcefit.synthetic import THESIS_RADII
 from forcefit.synthetic import harem as synthetic_harem
-from forcefit.data import Trajectories
 from forcefit.terms import Inertia, Scene, force_term
 
 RADII = {"repulsion": 3.3, "attraction": 8.1, "herder": 7.7, "synchronisation": 11.2}

@@ -36,7 +36,6 @@ from forcefit.terms import (
     Synchronisation,
     force_term,
     smootherstep,
-    unit_vectors,
     zone_gate,
 )
 
