@@ -482,7 +482,11 @@ class RadiusSearch:
             acts = (X != 0.0).any(axis=0)
             by_group = [(X[r], y[r]) for r in rows]
             weak_by_group = [inactive_terms(X_g, self.min_activity) for X_g, _ in by_group]
-        blocks, where = [], []
+        # one block per candidate and group; identical blocks (the same columns, the same weak
+        # ones zeroed) are solved once: ``members`` lists the (candidate, group) of each block
+        blocks: list[tuple[FloatArray, FloatArray]] = []
+        members: list[list[tuple[int, int]]] = []
+        seen: dict[tuple[int, ...], int] = {}
         for c, library in enumerate(cand.libraries):
             cols = fitted[c]
             if library is None:
@@ -493,8 +497,13 @@ class RadiusSearch:
                 continue  # a term that never acts: ForceModel refuses the singular design
             for g, r in enumerate(rows):
                 if valid is None:
-                    X_b, y_b = by_group[g][0][:, cols], by_group[g][1]
                     weak = weak_by_group[g][cols]
+                    key = (g, *np.where(weak, -1, cols).tolist())
+                    if key in seen:
+                        members[seen[key]].append((c, g))
+                        continue
+                    seen[key] = len(blocks)
+                    X_b, y_b = by_group[g][0][:, cols], by_group[g][1]
                 else:
                     r = r[valid[r]]
                     X_b, y_b = X[np.ix_(r, cols)], y[r]
@@ -504,7 +513,7 @@ class RadiusSearch:
                 if weak.any():
                     X_b[:, weak] = 0.0
                 blocks.append((X_b, y_b))
-                where.append((c, g))
+                members.append([(c, g)])
         coef = np.full((n_cand, len(groups), n_terms), np.nan)
         if blocks:
             regressor = NonNegativeLeastSquares() if self.regressor is None else self.regressor
@@ -517,7 +526,7 @@ class RadiusSearch:
             again: dict[tuple[int, ...], list[int]] = {}  # the same reduced problem once
             for i in np.flatnonzero(idle.any(axis=1)):
                 blocks[i][0][:, idle[i]] = 0.0
-                c, g = where[i]
+                c, g = members[i][0]
                 kept = np.where(idle[i] | result.dropped[i], -1, fitted[c])
                 again.setdefault((g, *kept.tolist()), []).append(int(i))
             if again:
@@ -525,11 +534,14 @@ class RadiusSearch:
                 coef_again = solve_many(regressor, refit, zero_columns="drop").coef
                 for same, value in zip(again.values(), coef_again, strict=True):
                     solved[same] = value
-            c_idx, g_idx = (np.array(v, dtype=np.intp) for v in zip(*where, strict=True))
+            block = np.array([i for i, m in enumerate(members) for _ in m], dtype=np.intp)
+            pairs = list(itertools.chain.from_iterable(members))
+            c_idx, g_idx = (np.array(v, dtype=np.intp) for v in zip(*pairs, strict=True))
+            solved = solved[block]
             if heading:
-                full = np.empty((len(blocks), n_terms))
-                free = np.ones((len(blocks), n_terms), dtype=bool)
-                free[np.arange(len(blocks)), cand.reference[c_idx]] = False
+                full = np.empty((len(block), n_terms))
+                free = np.ones((len(block), n_terms), dtype=bool)
+                free[np.arange(len(block)), cand.reference[c_idx]] = False
                 full[free] = solved.reshape(-1)
                 full[~free] = 1.0
                 solved = full
