@@ -67,12 +67,15 @@ nav:
           - forcefit.preprocess: api/forcefit/preprocess.md
           - forcefit.geometry: api/forcefit/geometry.md
           - forcefit.terms: api/forcefit/terms.md
+          - forcefit.arena: api/forcefit/arena.md
           - forcefit.neighbours: api/forcefit/neighbours.md
           - forcefit.library: api/forcefit/library.md
           - forcefit.regressors: api/forcefit/regressors.md
           - forcefit.model: api/forcefit/model.md
           - forcefit.metrics: api/forcefit/metrics.md
           - forcefit.selection: api/forcefit/selection.md
+          - forcefit.splitters: api/forcefit/splitters.md
+          - forcefit.search: api/forcefit/search.md
           - forcefit.nonlinear: api/forcefit/nonlinear.md
           - forcefit.synthetic: api/forcefit/synthetic.md
           - forcefit.datasets: api/forcefit/datasets.md
