@@ -59,6 +59,22 @@ _EXPORTS: dict[str, str] = {
     **dict.fromkeys(("DesignMatrix", "ForceLibrary", "harem", "sheep"), "forcefit.library"),
     **dict.fromkeys(
         (
+            "Arena",
+            "CircularWall",
+            "RectangularWall",
+            "estimate_arena",
+            "minimum_enclosing_circle",
+            "plot_arena",
+        ),
+        "forcefit.arena",
+    ),
+    **dict.fromkeys(("ContiguousBlocks", "block_edges", "contiguous_blocks"), "forcefit.splitters"),
+    **dict.fromkeys(
+        ("BlockDesigns", "RadiusSearch", "held_out_errors", "nested_cross_validation"),
+        "forcefit.search",
+    ),
+    **dict.fromkeys(
+        (
             "NonNegativeElasticNet",
             "NonNegativeLasso",
             "NonNegativeLeastSquares",
@@ -111,6 +127,7 @@ _EXPORTS: dict[str, str] = {
     ),
     **dict.fromkeys(
         (
+            "complete_pieces",
             "correct_drift",
             "fill_gaps",
             "lowpass",
@@ -120,11 +137,12 @@ _EXPORTS: dict[str, str] = {
         ),
         "forcefit.preprocess",
     ),
-    **dict.fromkeys(("load_harem",), "forcefit.datasets"),
+    **dict.fromkeys(("load_harem", "zebrafish_path"), "forcefit.datasets"),
 }
 
 #: the submodules, importable as attributes of the package
 _SUBMODULES = (
+    "arena",
     "data",
     "datasets",
     "geometry",
@@ -135,7 +153,9 @@ _SUBMODULES = (
     "nonlinear",
     "preprocess",
     "regressors",
+    "search",
     "selection",
+    "splitters",
     "synthetic",
     "terms",
 )
