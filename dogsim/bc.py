@@ -12,6 +12,10 @@ the dog in an environment with ``n_sheep`` sheep, the heuristic labels the state
 visits (:func:`dogsim.demos.label_states`), the labelled states are added to the data, and the
 policy is refitted, for a number of rounds.
 
+:class:`CloningRecipe` is one cloned dog as settings (demonstrations, network, epochs, DAgger
+rounds) that :meth:`~CloningRecipe.train` turns into the trained policy, and
+:func:`training_epochs` the epochs of an epoch schedule over the number of demonstrations.
+
 How well the clones herd, against the number of demonstrations and on other flock sizes, is
 measured by ``python -m studies.bc_learning_curve`` and ``python -m studies.bc_generalisation``
 (``docs/studies/bc_learning_curve.md`` and ``docs/studies/bc_generalisation.md``).
@@ -31,7 +35,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +47,7 @@ from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 
 from dogsim._typing import Actions, IntArray, Observations
-from dogsim.demos import Demonstrations, label_states
+from dogsim.demos import STOPPED_CHOICES, Demonstrations, collect_demonstrations, label_states
 from dogsim.encodings import get_encoding
 from dogsim.env import HerdingConfig, HerdingState, check_count, check_seed
 
@@ -444,7 +448,7 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
 
 @dataclass
 class DAggerResult:
-    """Outcome of :func:`dagger`.
+    """Outcome of :func:`dagger` (and of :meth:`CloningRecipe.train`).
 
     Attributes
     ----------
@@ -608,13 +612,203 @@ def dagger(
     return DAggerResult(policy, data, history)
 
 
+
+# -- epoch schedules and training recipes ------------------------------------------------------
+
+#: the epoch schedules of :func:`training_epochs`
+SCHEDULES = ("fixed", "equal_updates")
+
+
+def training_epochs(
+    n_demos: int,
+    encoding: str = "thesis",
+    *,
+    epochs: int | None = None,
+    schedule: str = "fixed",
+    reference_demos: int = 40,
+) -> int:
+    """Epochs of plain cloning on ``n_demos`` demonstration episodes under an epoch schedule.
+
+    With E = ``epochs`` (None: :func:`default_epochs` of ``encoding``), ``"fixed"`` trains E
+    epochs whatever ``n_demos`` (fewer demonstrations are then also fewer gradient updates), and
+    ``"equal_updates"`` ``max(E, ceil(E * reference_demos / n_demos))``, so that a policy trained
+    on fewer than ``reference_demos`` episodes gets at least the gradient updates of one trained
+    on ``reference_demos`` (a curve over ``n_demos`` then measures the data alone).
+
+    Parameters
+    ----------
+    n_demos : int
+        Demonstration episodes.
+    encoding : str, default "thesis"
+    epochs : int, optional
+    schedule : {"fixed", "equal_updates"}, default "fixed"
+    reference_demos : int, default 40
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> training_epochs(5, "relative"), training_epochs(5, "relative", schedule="equal_updates")
+    (20, 160)
+    >>> training_epochs(125, "thesis", schedule="equal_updates")
+    80
+    """
+    n_demos = check_count(n_demos, "n_demos")
+    reference_demos = check_count(reference_demos, "reference_demos")
+    base = default_epochs(encoding) if epochs is None else check_count(epochs, "epochs")
+    if schedule not in SCHEDULES:
+        raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
+    if schedule == "fixed":
+        return base
+    return max(base, math.ceil(base * reference_demos / n_demos))
+
+
+@dataclass(frozen=True)
+class CloningRecipe:
+    """How to train one cloned dog from the heuristic's demonstrations; the same recipe, the same dog.
+
+    Plain behavioural cloning: the heuristic demonstrates episodes 0..``n_demos``-1 of ``seed``
+    with ``n_sheep`` sheep (:func:`dogsim.demos.collect_demonstrations`, with ``stopped`` and
+    ``max_steps``), and a :class:`BCPolicy` of ``encoding`` and ``hidden_layer_sizes`` is trained
+    on them for ``epochs`` epochs (None: :func:`default_epochs`), seeded with ``seed``. With
+    ``dagger_rounds`` > 0 that policy then goes on with :func:`dagger`: ``dagger_rounds`` rounds
+    of ``dagger_episodes`` episodes with ``dagger_sheep`` sheep (None: ``n_sheep``), trained
+    ``dagger_epochs`` more epochs after each round.
+
+    Parameters
+    ----------
+    encoding : {"thesis", "relative"}, default "thesis"
+    n_sheep : int, default 25
+        Flock size of the demonstrations.
+    n_demos : int, default 125
+    seed : int, default 0
+        Demonstrations, DAgger episodes and network initialisation.
+    epochs : int, optional
+        Epochs of plain cloning (:func:`training_epochs` gives those of a schedule).
+    hidden_layer_sizes : tuple of int, default (256, 256, 64)
+    stopped : {"keep", "skip"}, default "keep"
+        The states where the expert stands still (:func:`dogsim.demos.collect_demonstrations`).
+    max_steps : int, default 500
+        Time limit of the demonstrations and of the DAgger episodes.
+    dagger_rounds : int, default 0
+        0: plain cloning only.
+    dagger_sheep : int, optional
+        Flock size of the learner's DAgger episodes (N_train).
+    dagger_episodes : int, default 40
+    dagger_epochs : int, default 5
+
+    Examples
+    --------
+    >>> recipe = CloningRecipe(n_sheep=10, n_demos=3, epochs=2, max_steps=60, dagger_rounds=1,
+    ...                        dagger_episodes=2, dagger_epochs=1)
+    >>> trained = recipe.train()
+    >>> [entry["round"] for entry in trained.history], trained.policy.n_iter_
+    ([1], 3)
+    >>> recipe.plain == CloningRecipe(n_sheep=10, n_demos=3, epochs=2, max_steps=60)
+    True
+    """
+
+    encoding: str = "thesis"
+    n_sheep: int = 25
+    n_demos: int = 125
+    seed: int = 0
+    epochs: int | None = None
+    hidden_layer_sizes: tuple[int, ...] = (256, 256, 64)
+    stopped: str = "keep"
+    max_steps: int = 500
+    dagger_rounds: int = 0
+    dagger_sheep: int | None = None
+    dagger_episodes: int = 40
+    dagger_epochs: int = 5
+
+    def __post_init__(self) -> None:
+        get_encoding(self.encoding)
+        for name in ("n_sheep", "n_demos", "max_steps", "dagger_episodes", "dagger_epochs"):
+            check_count(getattr(self, name), name)
+        check_seed(self.seed)
+        check_count(self.dagger_rounds, "dagger_rounds", minimum=0)
+        for name in ("epochs", "dagger_sheep"):
+            if getattr(self, name) is not None:
+                check_count(getattr(self, name), name)
+        if self.stopped not in STOPPED_CHOICES:
+            raise ValueError(f"stopped must be one of {STOPPED_CHOICES}, got {self.stopped!r}")
+        sizes = self.hidden_layer_sizes
+        if not isinstance(sizes, tuple | list) or not sizes or any(
+            isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 1 for s in sizes
+        ):
+            raise ValueError(f"hidden_layer_sizes must be a non-empty tuple of positive integers, got {sizes!r}")
+        object.__setattr__(self, "hidden_layer_sizes", tuple(int(s) for s in sizes))
+
+    @property
+    def plain(self) -> CloningRecipe:
+        """The plain-cloning stage of this recipe (itself when it has no DAgger rounds)."""
+        return replace(self, dagger_rounds=0, dagger_sheep=None, dagger_episodes=40, dagger_epochs=5)
+
+    def demonstrations(self) -> Demonstrations:
+        """The heuristic's demonstrations the policy is trained on (in its encoding)."""
+        return collect_demonstrations(
+            self.n_sheep, self.n_demos, self.seed, encoding=self.encoding, stopped=self.stopped,
+            max_steps=self.max_steps,
+        )
+
+    def policy(self) -> BCPolicy:
+        """The untrained policy of the plain stage."""
+        return BCPolicy(encoding=self.encoding, hidden_layer_sizes=self.hidden_layer_sizes, max_iter=self.epochs,
+                        random_state=self.seed)
+
+    def train(
+        self,
+        base: BCPolicy | str | os.PathLike[str] | None = None,
+        progress: Callable[[dict[str, Any]], None] | None = None,
+    ) -> DAggerResult:
+        """Train the dog of this recipe.
+
+        Parameters
+        ----------
+        base : BCPolicy or path, optional
+            The trained policy of :attr:`plain` (or the file :meth:`BCPolicy.save` wrote it
+            to), when it is at hand: DAgger continues from it (it is trained further in place)
+            instead of training the plain stage again. Only for a recipe with DAgger rounds.
+        progress : callable, optional
+            Called with each DAgger round's history entry (:func:`dagger`).
+
+        Returns
+        -------
+        DAggerResult
+            The policy, everything it was trained on, and the history of the DAgger rounds
+            (empty without DAgger).
+        """
+        if base is not None and not self.dagger_rounds:
+            raise ValueError("base is the trained plain stage of a recipe with DAgger rounds; this recipe has none")
+        demonstrations = self.demonstrations()
+        if base is None:
+            policy = self.policy().fit(demonstrations)
+        elif isinstance(base, BCPolicy):
+            base._check_fitted()
+            policy = base
+        else:
+            policy = BCPolicy.load(base)
+        if not self.dagger_rounds:
+            return DAggerResult(policy, demonstrations)
+        return dagger(
+            policy, demonstrations, rounds=self.dagger_rounds, n_sheep=self.dagger_sheep or self.n_sheep,
+            episodes_per_round=self.dagger_episodes, epochs=self.dagger_epochs, seed=self.seed,
+            stopped=self.stopped, max_steps=self.max_steps, progress=progress,
+        )
+
+
 __all__ = [
     "CLASSES",
     "SAVE_FORMAT",
     "SAVE_FORMAT_VERSION",
     "DEFAULT_EPOCHS",
+    "SCHEDULES",
     "BCPolicy",
+    "CloningRecipe",
     "DAggerResult",
     "dagger",
     "default_epochs",
+    "training_epochs",
 ]

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dogsim._typing import BoolArray, IntArray
 from dogsim.env import HerdingConfig, check_count
@@ -63,6 +64,39 @@ def wilson_interval(successes: int, trials: int, z: float = _Z95) -> tuple[float
     low = 0.0 if successes == 0 else max(0.0, centre - half)
     high = 1.0 if successes == trials else min(1.0, centre + half)
     return low, high
+
+
+def paired_difference(
+    success: ArrayLike, reference: ArrayLike, z: float = _Z95
+) -> tuple[float, float, float]:
+    """Mean difference of two dogs' successes on the same episodes, with a normal interval.
+
+    Parameters
+    ----------
+    success, reference : array_like of bool, shape (n_episodes,)
+        Which episodes each dog won, episode by episode (the same seeded episodes).
+    z : float, default the 95 % normal quantile
+
+    Returns
+    -------
+    (difference, low, high) : tuple of float
+        ``mean(success - reference)`` and ``difference -/+ z sd / sqrt(n_episodes)`` (sd of the
+        paired differences); the bounds are NaN for a single episode.
+
+    Examples
+    --------
+    >>> paired_difference([True, True, False, True], [True, False, False, True])[0]
+    0.25
+    """
+    success, reference = np.asarray(success), np.asarray(reference)
+    if success.ndim != 1 or success.size == 0:
+        raise ValueError(f"success must have shape (n_episodes,) with n_episodes >= 1, got {success.shape}")
+    if reference.shape != success.shape:
+        raise ValueError(f"reference must have the shape of success {success.shape}, got {reference.shape}")
+    difference = success.astype(float) - reference.astype(float)
+    mean = float(difference.mean())
+    half = z * float(difference.std(ddof=1)) / math.sqrt(difference.size) if difference.size > 1 else math.nan
+    return mean, mean - half, mean + half
 
 
 @dataclass(frozen=True)
@@ -208,4 +242,4 @@ def evaluate(
     )
 
 
-__all__ = ["EvaluationResult", "draw_state", "evaluate", "plot_episode", "wilson_interval"]
+__all__ = ["EvaluationResult", "draw_state", "evaluate", "paired_difference", "plot_episode", "wilson_interval"]

@@ -222,3 +222,42 @@ def test_the_default_epochs_depend_on_the_encoding():
     demos = collect_demonstrations(n_sheep=5, n_episodes=1, seed=0, max_steps=10, encoding="relative")
     policy = BCPolicy(encoding="relative", hidden_layer_sizes=(8,), random_state=0).fit(demos)
     assert policy.n_iter_ == 20
+
+
+def test_the_epochs_of_a_schedule():
+    from dogsim.bc import training_epochs
+
+    assert training_epochs(5, "relative") == 20 and training_epochs(5, "relative", schedule="equal_updates") == 160
+    assert training_epochs(125, "relative", schedule="equal_updates") == 20
+    assert training_epochs(20, "thesis", epochs=10, schedule="equal_updates") == 20
+    assert training_epochs(20, "thesis", epochs=10, schedule="equal_updates", reference_demos=10) == 10
+    with pytest.raises(ValueError, match="schedule must be one of"):
+        training_epochs(5, schedule="adaptive")
+    with pytest.raises(ValueError, match="n_demos must be an integer >= 1, got 0"):
+        training_epochs(0)
+
+
+def test_a_recipe_trains_its_steps_and_dagger_goes_on_from_its_saved_plain_stage(tmp_path):
+    from dogsim.bc import CloningRecipe
+
+    recipe = CloningRecipe(n_sheep=6, n_demos=3, epochs=3, hidden_layer_sizes=[16], max_steps=60, dagger_rounds=1,
+                           dagger_episodes=2, dagger_epochs=1)
+    assert recipe.hidden_layer_sizes == (16,) and recipe.plain.dagger_rounds == 0
+    demos = collect_demonstrations(6, 3, 0, max_steps=60)
+    plain = recipe.plain.train()
+    by_hand = BCPolicy(hidden_layer_sizes=(16,), max_iter=3, random_state=0).fit(demos)
+    assert plain.history == [] and plain.policy.n_iter_ == 3 and len(plain.demonstrations) == len(demos)
+    np.testing.assert_array_equal(plain.policy.predict_proba(demos.observations), by_hand.predict_proba(demos.observations))
+    from_file = recipe.train(plain.policy.save(tmp_path / "plain.joblib"))
+    at_once = recipe.train()
+    assert [entry["round"] for entry in from_file.history] == [1] and from_file.policy.n_iter_ == 4
+    np.testing.assert_array_equal(from_file.policy.predict_proba(demos.observations),
+                                  at_once.policy.predict_proba(demos.observations))
+    with pytest.raises(ValueError, match="base is the trained plain stage of a recipe with DAgger rounds"):
+        recipe.plain.train(plain.policy)
+    with pytest.raises(ValueError, match=r"stopped must be one of \('keep', 'skip'\), got 'drop'"):
+        CloningRecipe(stopped="drop")
+    with pytest.raises(ValueError, match="dagger_rounds must be an integer >= 0, got -1"):
+        CloningRecipe(dagger_rounds=-1)
+    with pytest.raises(ValueError, match="encoding must be one of"):
+        CloningRecipe(encoding="polar")

@@ -79,3 +79,15 @@ def test_median_steps_is_nan_without_success_and_null_in_json():
     assert math.isnan(result.median_steps)
     assert result.to_dict()["median_steps"] is None
     assert result.ci95[0] == 0.0
+
+
+def test_the_paired_difference_compares_two_dogs_on_the_same_episodes():
+    from dogsim.evaluate import paired_difference
+
+    difference, low, high = paired_difference([True, True, False, True], [True, False, False, True])
+    assert difference == 0.25
+    # the differences (0, 1, 0, 0) have sd 0.5: half-width z * 0.5 / sqrt(4)
+    assert high - difference == pytest.approx(1.959963984540054 * 0.5 / 2) == difference - low
+    assert math.isnan(paired_difference([True], [False])[1])
+    with pytest.raises(ValueError, match=r"reference must have the shape of success \(2,\), got \(3,\)"):
+        paired_difference([True, False], [True, False, True])
