@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import joblib
 
-from studies._common.output import json_ready
+from studies._common.output import json_ready, write_json_atomically
 from studies._common.progress import log, reporter
 
 
@@ -53,6 +54,30 @@ def read_cell(path: Path, key: Any, field: str = "key") -> dict[str, Any] | None
     except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
         return None
     return stored if isinstance(stored, dict) and stored.get(field) == key else None
+
+
+def cached_cell(
+    path: Path,
+    key: Any,
+    compute: Callable[[], dict[str, Any]],
+    field: str = "key",
+    files: Sequence[Path] = (),
+) -> dict[str, Any]:
+    """The cell cached at ``path`` for ``key`` (:func:`read_cell`), or ``compute()``, timed and cached.
+
+    ``compute()`` returns the cell's results, a JSON-ready dict, and writes the cell's other
+    files, ``files`` (a cell counts as cached only when they exist too). The cell written to
+    ``path`` is ``{field: key, **results, "seconds": ..., "cpu_seconds": ...}`` (wall and CPU
+    time of ``compute``); the one returned adds ``"cached"``, as :func:`run_cells` expects.
+    """
+    stored = read_cell(path, key, field) if all(Path(f).is_file() for f in files) else None
+    if stored is not None:
+        return {**stored, "cached": True}
+    started, cpu = time.perf_counter(), time.process_time()
+    cell = {field: key, **compute()}
+    cell.update(seconds=time.perf_counter() - started, cpu_seconds=time.process_time() - cpu)
+    write_json_atomically(Path(path), cell)
+    return {**cell, "cached": False}
 
 
 class _OneThread:

@@ -78,6 +78,27 @@ def test_a_cached_cell_is_read_back_only_for_its_own_key(tmp_path):
     assert read_cell(path, {"seed": 0}) is None
 
 
+def test_a_cached_cell_is_computed_once_with_its_times_and_its_other_files(tmp_path):
+    from studies._common.cells import cached_cell
+
+    calls = []
+    policy = tmp_path / "cell.joblib"
+
+    def compute():
+        calls.append(1)
+        policy.write_text("weights")
+        return {"value": 1.5}
+
+    first = cached_cell(tmp_path / "cell.json", {"seed": 0}, compute, field="spec", files=(policy,))
+    assert first["spec"] == {"seed": 0} and first["value"] == 1.5 and not first["cached"]
+    assert first["seconds"] >= 0 and first["cpu_seconds"] >= 0
+    again = cached_cell(tmp_path / "cell.json", {"seed": 0}, compute, field="spec", files=(policy,))
+    assert again == {**first, "cached": True} and len(calls) == 1
+    policy.unlink()  # a cell whose other files are gone is computed again
+    assert not cached_cell(tmp_path / "cell.json", {"seed": 0}, compute, field="spec", files=(policy,))["cached"]
+    assert len(calls) == 2
+
+
 def test_a_study_report_becomes_a_section_with_its_paths_moved():
     text = "# Title\n\n![fig](a.png) [csv](b.csv) [web](https://x.org/a.png) [here](#top)\n```\n# not a heading\n```\n"
     moved = entry._relocate(text, "harem")
