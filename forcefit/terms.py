@@ -59,7 +59,6 @@ no symbolic form: the radius fit holds its radii, trajectory matching cannot rol
 from __future__ import annotations
 
 import inspect
-import math
 from collections.abc import Callable, Mapping, Sequence
 from types import SimpleNamespace
 from typing import Any, ClassVar
@@ -77,18 +76,16 @@ from forcefit.geometry import (
     zone_gate,
 )
 from forcefit.neighbours import unit_vectors
+from forcefit.validation import non_negative_number, number, optional, positive_int, positive_number
+
+#: the herder's radius: inf is a zone without an edge (the herder repels at any distance)
+_radius_or_inf = number(0, low_open=True, allow_inf=True)
 
 
 def _positive(value: Any, what: str, *, allow_inf: bool = False, allow_zero: bool = False) -> None:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be a number, got {value!r}") from None
-    if math.isnan(number) or (math.isinf(number) and not allow_inf):
-        raise ValueError(f"{what} must be a finite number, got {value!r}")
-    if number < 0 or (number == 0 and not allow_zero):
-        bound = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{what} must be {bound}, got {value!r}")
+    """The check of a radius (``allow_zero`` for a width) that :mod:`forcefit.arena` imports:
+    :func:`forcefit.validation.number` from 0, open unless ``allow_zero``."""
+    number(0, low_open=not allow_zero, allow_inf=allow_inf)(value, what)
 
 
 class ForceTerm:
@@ -96,7 +93,8 @@ class ForceTerm:
 
     Subclasses set :attr:`default_name`, store their constructor arguments unchanged as
     attributes of the same name (the scikit-learn convention, so that a library of terms can be
-    cloned and searched over), check them in :meth:`_validate`, and implement :meth:`forces`
+    cloned and searched over), check them in :meth:`_validate` (with :mod:`forcefit.validation`:
+    ``positive_number(self.radius, "radius")``), and implement :meth:`forces`
     (the formula, numeric and symbolic) or :meth:`compute` (numpy only).
 
     Class attributes
@@ -318,8 +316,8 @@ class HerderRepulsion(ForceTerm):
         self._validate()
 
     def _validate(self) -> None:
-        _positive(self.radius, f"{type(self).__name__} radius", allow_inf=True)
-        _positive(self.width, f"{type(self).__name__} width", allow_zero=True)
+        _radius_or_inf(self.radius, f"{type(self).__name__} radius")
+        non_negative_number(self.width, f"{type(self).__name__} width")
 
     def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
         offset = g.herder_offset()
@@ -375,8 +373,8 @@ class NeighbourRepulsion(ForceTerm):
         self._validate()
 
     def _validate(self) -> None:
-        _positive(self.radius, f"{type(self).__name__} radius")
-        _positive(self.width, f"{type(self).__name__} width", allow_zero=True)
+        positive_number(self.radius, f"{type(self).__name__} radius")
+        non_negative_number(self.width, f"{type(self).__name__} width")
         if self.normalise not in ("mean", "unit"):
             raise ValueError(f"normalise must be 'mean' or 'unit', got {self.normalise!r}")
 
@@ -444,9 +442,9 @@ class NeighbourAttraction(ForceTerm):
         self._validate()
 
     def _validate(self) -> None:
-        _positive(self.inner, "NeighbourAttraction inner", allow_zero=True)
-        _positive(self.outer, "NeighbourAttraction outer")
-        _positive(self.width, "NeighbourAttraction width", allow_zero=True)
+        non_negative_number(self.inner, "NeighbourAttraction inner")
+        positive_number(self.outer, "NeighbourAttraction outer")
+        non_negative_number(self.width, "NeighbourAttraction width")
         if not float(self.inner) < float(self.outer):
             raise ValueError(
                 f"NeighbourAttraction needs inner < outer, got inner={self.inner}, outer={self.outer}"
@@ -496,8 +494,8 @@ class Synchronisation(ForceTerm):
         self._validate()
 
     def _validate(self) -> None:
-        _positive(self.radius, "Synchronisation radius")
-        _positive(self.width, "Synchronisation width", allow_zero=True)
+        positive_number(self.radius, "Synchronisation radius")
+        non_negative_number(self.width, "Synchronisation width")
 
     @property
     def interaction_radius(self) -> float:
@@ -529,9 +527,7 @@ class CentreAttraction(ForceTerm):
         self._validate()
 
     def _validate(self) -> None:
-        k = self.n_neighbours
-        if k is not None and not (isinstance(k, int | np.integer) and not isinstance(k, bool) and k >= 1):
-            raise ValueError(f"n_neighbours must be None or a positive integer, got {k!r}")
+        optional(positive_int)(self.n_neighbours, "n_neighbours")
 
     def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
         centre = g.centre() if self.n_neighbours is None else g.local_centre(int(self.n_neighbours))
@@ -617,7 +613,7 @@ def force_term(
 
         def _validate(self: FunctionTerm) -> None:
             for r in radius_params:
-                _positive(getattr(self, r), f"{default_name} {r}")
+                positive_number(getattr(self, r), f"{default_name} {r}")
 
         def _interaction_radius(self: FunctionTerm) -> float:
             return float(getattr(self, interaction_radius)) if interaction_radius else 0.0

@@ -360,13 +360,13 @@ def optional(check: Check) -> Check:
     >>> optional(positive_number)(-1, "rate")
     Traceback (most recent call last):
     ...
-    ValueError: rate must be a positive finite number or None, got -1
+    ValueError: rate must be None or a positive finite number, got -1
     """
     return Check(
-        f"{check.kind} or None",
+        f"None or {check.kind}",
         lambda v: v is None or check.accepts(v),
         lambda v: None if v is None else check.convert(v),
-        f"{check.plural} or None",
+        f"Nones or {check.plural}",
     )
 
 

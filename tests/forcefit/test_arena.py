@@ -154,13 +154,13 @@ def test_wall_terms_are_force_terms_with_a_radius_and_checked_parameters():
     assert term.get_params()["x_max"] == 12.0
     library = ForceLibrary([Inertia(), term]).set_params(wall__distance=2.0)
     assert library["wall"].distance == 2.0
-    with pytest.raises(ValueError, match="CircularWall distance must be positive, got 0.0"):
+    with pytest.raises(ValueError, match="CircularWall distance must be a positive finite number, got 0.0"):
         CircularWall(distance=0.0)
-    with pytest.raises(ValueError, match="CircularWall arena_radius must be positive"):
+    with pytest.raises(ValueError, match="CircularWall arena_radius must be a positive finite number"):
         CircularWall(arena_radius=-1.0)
     with pytest.raises(ValueError, match="RectangularWall needs x_min < x_max, got x_min=5.0"):
         RectangularWall(x_min=5.0, x_max=1.0)
-    with pytest.raises(ValueError, match="RectangularWall width must be non-negative"):
+    with pytest.raises(ValueError, match="RectangularWall width must be a non-negative finite number"):
         RectangularWall(width=-0.1)
     with pytest.raises(ValueError, match="RectangularWall approach must be True or False"):
         RectangularWall(approach="yes")

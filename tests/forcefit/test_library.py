@@ -65,7 +65,7 @@ def test_nested_parameters_and_clone():
     assert copy == lib and copy is not lib and copy["repulsion"] is not lib["repulsion"]
     with pytest.raises(ValueError, match="invalid parameter 'flocking__radius'"):
         lib.set_params(flocking__radius=2.0)
-    with pytest.raises(ValueError, match="radius must be positive"):
+    with pytest.raises(ValueError, match="radius must be a positive finite number, got -1.0"):
         lib.set_params(repulsion__radius=-1.0)
     assert lib["repulsion"].radius == 3.5  # a rejected value leaves the term as it was
 

@@ -472,11 +472,14 @@ def test_soft_edges_make_features_continuous_in_the_distance(term):
 
 def test_width_validation_and_interaction_radius():
     for cls in (HerderRepulsion, NeighbourRepulsion, Synchronisation):
-        with pytest.raises(ValueError, match=f"{cls.__name__} width must be non-negative"):
+        with pytest.raises(ValueError, match=f"{cls.__name__} width must be a non-negative finite number, got -1.0"):
             cls(width=-1.0)
-        with pytest.raises(ValueError, match=f"{cls.__name__} width must be a finite number"):
+        with pytest.raises(ValueError, match=f"{cls.__name__} width must be a non-negative finite number, got nan"):
             cls(width=math.nan)
-    with pytest.raises(ValueError, match="NeighbourAttraction width must be non-negative"):
+    with pytest.raises(ValueError, match="HerderRepulsion radius must be a positive number, got 0"):
+        HerderRepulsion(radius=0)
+    assert HerderRepulsion(radius=math.inf).radius == math.inf
+    with pytest.raises(ValueError, match="NeighbourAttraction width must be a non-negative finite number"):
         NeighbourAttraction(width=-0.5)
     assert NeighbourRepulsion(4.0, width=2.0).interaction_radius == 5.0
     assert NeighbourAttraction(4.0, 7.0, width=1.0).interaction_radius == 7.5
@@ -954,20 +957,20 @@ def test_set_params_rejects_an_unknown_name():
 @pytest.mark.parametrize(
     ("term", "params", "match"),
     [
-        (NeighbourRepulsion(), {"radius": -1.0}, "NeighbourRepulsion radius must be positive"),
+        (NeighbourRepulsion(), {"radius": -1.0}, "NeighbourRepulsion radius must be a positive finite number"),
         (
             NeighbourRepulsion(),
             {"radius": 2.0, "normalise": "sum"},
             "normalise must be 'mean' or 'unit'",
         ),
         (NeighbourAttraction(), {"inner": 8.0}, "NeighbourAttraction needs inner < outer"),
-        (Synchronisation(), {"radius": math.nan}, "Synchronisation radius must be a finite number"),
+        (Synchronisation(), {"radius": math.nan}, "Synchronisation radius must be a positive finite number"),
         (
             CentreAttraction(),
             {"n_neighbours": 0},
             "n_neighbours must be None or a positive integer",
         ),
-        (HerderRepulsion(), {"radius": 0.0}, "HerderRepulsion radius must be positive"),
+        (HerderRepulsion(), {"radius": 0.0}, "HerderRepulsion radius must be a positive number"),
     ],
 )
 def test_set_params_with_an_invalid_value_rolls_back(term, params, match):
@@ -1061,26 +1064,26 @@ def test_describe():
 @pytest.mark.parametrize(
     ("make", "match"),
     [
-        (lambda: NeighbourRepulsion(0.0), "NeighbourRepulsion radius must be positive, got 0.0"),
-        (lambda: NeighbourRepulsion(-2.0), "NeighbourRepulsion radius must be positive, got -2.0"),
-        (lambda: NeighbourRepulsion(math.nan), "NeighbourRepulsion radius must be a finite number"),
-        (lambda: NeighbourRepulsion(math.inf), "NeighbourRepulsion radius must be a finite number"),
+        (lambda: NeighbourRepulsion(0.0), "NeighbourRepulsion radius must be a positive finite number, got 0.0"),
+        (lambda: NeighbourRepulsion(-2.0), "NeighbourRepulsion radius must be a positive finite number, got -2.0"),
+        (lambda: NeighbourRepulsion(math.nan), "NeighbourRepulsion radius must be a positive finite number, got nan"),
+        (lambda: NeighbourRepulsion(math.inf), "NeighbourRepulsion radius must be a positive finite number, got inf"),
         (
             lambda: NeighbourRepulsion("four"),
-            "NeighbourRepulsion radius must be a number, got 'four'",
+            "NeighbourRepulsion radius must be a positive finite number, got 'four'",
         ),
-        (lambda: NeighbourRepulsion(None), "NeighbourRepulsion radius must be a number, got None"),
-        (lambda: StrombomRepulsion(0.0), "StrombomRepulsion radius must be positive"),
-        (lambda: HerderRepulsion(0.0), "HerderRepulsion radius must be positive, got 0.0"),
-        (lambda: HerderRepulsion(-1.0), "HerderRepulsion radius must be positive"),
-        (lambda: HerderRepulsion(math.nan), "HerderRepulsion radius must be a finite number"),
-        (lambda: DogRepulsion(0.0), "DogRepulsion radius must be positive"),
-        (lambda: Synchronisation(0.0), "Synchronisation radius must be positive"),
-        (lambda: Synchronisation(math.nan), "Synchronisation radius must be a finite number"),
-        (lambda: NeighbourAttraction(-1.0, 7.0), "NeighbourAttraction inner must be non-negative"),
-        (lambda: NeighbourAttraction(math.nan, 7.0), "NeighbourAttraction inner must be a finite"),
-        (lambda: NeighbourAttraction(4.0, 0.0), "NeighbourAttraction outer must be positive"),
-        (lambda: NeighbourAttraction(4.0, math.inf), "NeighbourAttraction outer must be a finite"),
+        (lambda: NeighbourRepulsion(None), "NeighbourRepulsion radius must be a positive finite number, got None"),
+        (lambda: StrombomRepulsion(0.0), "StrombomRepulsion radius must be a positive finite number"),
+        (lambda: HerderRepulsion(0.0), "HerderRepulsion radius must be a positive number, got 0.0"),
+        (lambda: HerderRepulsion(-1.0), "HerderRepulsion radius must be a positive number"),
+        (lambda: HerderRepulsion(math.nan), "HerderRepulsion radius must be a positive number, got nan"),
+        (lambda: DogRepulsion(0.0), "DogRepulsion radius must be a positive number"),
+        (lambda: Synchronisation(0.0), "Synchronisation radius must be a positive finite number"),
+        (lambda: Synchronisation(math.nan), "Synchronisation radius must be a positive finite number"),
+        (lambda: NeighbourAttraction(-1.0, 7.0), "NeighbourAttraction inner must be a non-negative finite number"),
+        (lambda: NeighbourAttraction(math.nan, 7.0), "NeighbourAttraction inner must be a non-negative finite number"),
+        (lambda: NeighbourAttraction(4.0, 0.0), "NeighbourAttraction outer must be a positive finite number"),
+        (lambda: NeighbourAttraction(4.0, math.inf), "NeighbourAttraction outer must be a positive finite number"),
         (lambda: NeighbourAttraction(7.0, 4.0), r"needs inner < outer, got inner=7.0, outer=4.0"),
         (lambda: NeighbourAttraction(4.0, 4.0), r"needs inner < outer, got inner=4.0, outer=4.0"),
         (
@@ -1247,11 +1250,11 @@ def test_force_term_name_override_requirements_and_interaction_radius():
 
 
 def test_force_term_validates_radius_parameters():
-    for bad, match in ((0.0, "positive"), (-1.0, "positive"), (math.nan, "a finite number")):
-        with pytest.raises(ValueError, match=f"wall distance must be {match}"):
+    for bad in (0.0, -1.0, math.nan, True):
+        with pytest.raises(ValueError, match=f"wall distance must be a positive finite number, got {bad!r}"):
             wall(distance=bad)
     term = wall()
-    with pytest.raises(ValueError, match="wall distance must be positive"):
+    with pytest.raises(ValueError, match="wall distance must be a positive finite number"):
         term.set_params(distance=-2.0)
     assert term.distance == 3.0
 

@@ -190,10 +190,10 @@ def test_items_of():
 def test_optional():
     rate = optional(positive_number)
     assert rate(None, "rate") is None and rate(2, "rate") == 2.0
-    refused(rate, -1, "x must be a positive finite number or None, got -1")
-    refused(rate, True, "x must be a positive finite number or None, got True")
-    refused(optional(positive_int), INF, "x must be a positive integer or None, got inf")
-    refused(sequence_of(optional(positive_int)), (0,), "x must be a non-empty sequence of positive integers or None, got (0,)")
+    refused(rate, -1, "x must be None or a positive finite number, got -1")
+    refused(rate, True, "x must be None or a positive finite number, got True")
+    refused(optional(positive_int), INF, "x must be None or a positive integer, got inf")
+    refused(sequence_of(optional(positive_int)), (0,), "x must be a non-empty sequence of Nones or positive integers, got (0,)")
 
 
 def test_check_of_its_own_kind():
