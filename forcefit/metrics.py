@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from forcefit._typing import FloatArray
+from forcefit.validation import non_negative_int, non_negative_number, positive_int
 
 
 def _check_pair(a: np.ndarray, b: np.ndarray, names: tuple[str, str]) -> tuple[np.ndarray, np.ndarray]:
@@ -141,12 +142,9 @@ def information_criteria(rss: float, n_obs: int, n_params: int) -> dict[str, flo
     ``AIC = n log(RSS / n) + 2 k`` and ``BIC = n log(RSS / n) + k log n`` (constants dropped:
     only differences between models fitted to the same rows mean anything).
     """
-    if n_obs <= 0:
-        raise ValueError(f"n_obs must be positive, got {n_obs}")
-    if n_params < 0:
-        raise ValueError(f"n_params must be non-negative, got {n_params}")
-    if not np.isfinite(rss) or rss < 0:
-        raise ValueError(f"rss must be a non-negative finite number, got {rss}")
+    positive_int(n_obs, "n_obs")
+    non_negative_int(n_params, "n_params")
+    non_negative_number(rss, "rss")
     log_lik_term = n_obs * np.log(max(rss, np.finfo(float).tiny) / n_obs)
     return {
         "aic": float(log_lik_term + 2 * n_params),

@@ -35,12 +35,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from forcefit._typing import AgentVectors, FloatArray, IntArray
+from forcefit.validation import integer, one_of, positive_number
 
 try:  # the compiled cell list is optional: without numba the tree and dense searches remain
     import numba
@@ -234,16 +235,8 @@ def _check_positions(positions: np.ndarray) -> np.ndarray:
     return positions
 
 
-def _check_radius(radius: float, what: str = "radius") -> float:
-    radius = float(radius)
-    if not np.isfinite(radius) or radius <= 0:
-        raise ValueError(f"{what} must be a positive finite number, got {radius}")
-    return radius
-
-
 def _check_method(method: object) -> None:
-    if method not in ("auto", "dense", "tree", "cells"):
-        raise ValueError(f"method must be 'auto', 'dense', 'tree' or 'cells', got {method!r}")
+    one_of(get_args(Method))(method, "method")
     if method == "cells" and not HAVE_NUMBA:
         raise ValueError("method='cells' needs numba, which is not installed (pip install numba)")
 
@@ -276,7 +269,7 @@ def find_pairs(positions: AgentVectors, radius: float, *, method: Method = "auto
         Sorted by scene, then i, then j.
     """
     positions = _check_positions(positions)
-    radius = _check_radius(radius)
+    radius = positive_number(radius, "radius")
     n_batch, n_agents, _ = positions.shape
     chosen = _choose(method, n_agents, cells=True)
     if n_agents < 2 or n_batch == 0:
@@ -627,8 +620,7 @@ def nearest_neighbours(positions: AgentVectors, k: int, *, method: Method = "aut
     """
     positions = _check_positions(positions)
     n_batch, n_agents, _ = positions.shape
-    if isinstance(k, bool) or not (isinstance(k, int | np.integer) and 1 <= k <= n_agents - 1):
-        raise ValueError(f"k must be an integer in [1, n_agents - 1 = {n_agents - 1}], got {k!r}")
+    integer(1, n_agents - 1, kind=f"an integer in [1, n_agents - 1 = {n_agents - 1}]")(k, "k")
     if not np.isfinite(positions).all():
         raise ValueError("positions must be finite for a nearest-neighbour search")
     if _choose(method, n_agents) == "dense":

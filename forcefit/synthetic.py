@@ -48,6 +48,14 @@ from forcefit.library import ForceLibrary
 from forcefit.library import harem as harem_library
 from forcefit.preprocess import lowpass
 from forcefit.terms import Scene
+from forcefit.validation import (
+    integer,
+    non_negative_number,
+    number,
+    positive_int,
+    positive_number,
+    random_generator,
+)
 
 #: the thesis's zone radii in BL (section 4.3.1)
 THESIS_RADII = {"repulsion": 4.0, "attraction": 7.0, "herder": 9.0, "synchronisation": 10.0}
@@ -164,14 +172,6 @@ def mean_pairwise_distance(points: np.ndarray) -> float:
     return float(d[iu].mean())
 
 
-def _check_positive(value: float, what: str, allow_zero: bool = False) -> float:
-    value = float(value)
-    if not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-        bound = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{what} must be a {bound} finite number, got {value}")
-    return value
-
-
 def harem(
     n_instances: int = 12,
     n_mares: int = 6,
@@ -246,24 +246,21 @@ def harem(
         One Trajectories per instance (labels ``"0"`` ...), units BL.
     truth : HaremTruth
     """
-    if not isinstance(n_instances, int | np.integer) or n_instances < 1:
-        raise ValueError(f"n_instances must be a positive integer, got {n_instances!r}")
-    if not isinstance(n_mares, int | np.integer) or n_mares < 2:
-        raise ValueError(f"n_mares must be an integer >= 2, got {n_mares!r}")
-    fps = _check_positive(fps, "fps")
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    process_noise = _check_positive(process_noise, "process_noise", allow_zero=True)
-    measurement_noise = _check_positive(measurement_noise, "measurement_noise", allow_zero=True)
-    if not 0.0 <= resting_probability < 1.0:
-        raise ValueError(f"resting_probability must be in [0, 1), got {resting_probability}")
-    instance_variation = _check_positive(instance_variation, "instance_variation", allow_zero=True)
+    positive_int(n_instances, "n_instances")
+    integer(2)(n_mares, "n_mares")
+    fps = positive_number(fps, "fps")
+    rng = random_generator(seed)
+    process_noise = non_negative_number(process_noise, "process_noise")
+    measurement_noise = non_negative_number(measurement_noise, "measurement_noise")
+    number(0, 1, high_open=True)(resting_probability, "resting_probability")
+    instance_variation = non_negative_number(instance_variation, "instance_variation")
     for name, value in (
         ("stallion_speed", stallion_speed),
         ("approach_distance", approach_distance),
         ("chase_distance", chase_distance),
         ("behind", behind),
     ):
-        _check_positive(value, name)
+        positive_number(value, name)
 
     r = dict(THESIS_RADII)
     if radii is not None:

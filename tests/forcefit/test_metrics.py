@@ -67,8 +67,9 @@ def test_information_criteria_penalise_parameters():
         ),
         (lambda: directional_error(np.zeros((3, 3)), np.zeros((3, 3))), "axis of length 2"),
         (lambda: mean_directional_error(np.zeros((3, 2)), np.zeros((3, 2))), "no frame"),
-        (lambda: information_criteria(-1.0, 10, 2), "rss"),
-        (lambda: information_criteria(1.0, 0, 2), "n_obs"),
+        (lambda: information_criteria(-1.0, 10, 2), "rss must be a non-negative finite number, got -1.0"),
+        (lambda: information_criteria(1.0, 0, 2), "n_obs must be a positive integer, got 0"),
+        (lambda: information_criteria(1.0, 10, -1), "n_params must be a non-negative integer, got -1"),
     ],
 )
 def test_bad_input(call, match):

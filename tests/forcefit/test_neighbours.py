@@ -538,7 +538,7 @@ def test_find_pairs_rejects_bad_radius(radius):
 
 
 # the message names the argument, lists the choices (which may grow) and shows what came
-BAD_METHOD = r"method must be 'auto', 'dense'.* or '[a-z]+', got 'kdtree'"
+BAD_METHOD = r"method must be one of \['auto', 'dense'.*\], got 'kdtree'"
 
 
 def test_find_pairs_rejects_bad_method():
