@@ -63,7 +63,6 @@ coefficients.
 
 from __future__ import annotations
 
-import numbers
 import threading
 import warnings
 from collections import OrderedDict
@@ -80,6 +79,7 @@ from scipy.optimize import nnls as _scipy_nnls
 from sklearn.utils.validation import validate_data
 
 from forcefit._typing import BoolArray, FloatArray
+from forcefit.validation import positive_number
 
 Method = Literal["auto", "exact", "cvxpy"]
 ZeroColumns = Literal["raise", "drop"]
@@ -142,33 +142,9 @@ class SolverError(RuntimeError):
 # ----------------------------------------------------------------------------------------------
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
-
-
-def _check_number(name: str, value: Any, *, low: float, low_open: bool, high: float | None):
-    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and np.isfinite(value)
-    if ok:
-        ok = value > low if low_open else value >= low
-        if high is not None:
-            ok = ok and value <= high
-    if not ok:
-        if high is not None:
-            expected = f"a number in [{low:g}, {high:g}]"
-        else:
-            expected = "a positive number" if low_open else "a non-negative finite number"
-        raise ValueError(f"{name} must be {expected}, got {value!r}")
-
-
-def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
-    if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
-    return value
-
-
 def _check_solver_settings(tol: Any, solver_options: Any) -> None:
     """The CLARABEL settings every estimator takes: ``tol > 0`` and a dict of options or None."""
-    _check_number("tol", tol, low=0.0, low_open=True, high=None)
+    positive_number(tol, "tol")
     if solver_options is not None and not isinstance(solver_options, Mapping):
         raise ValueError(
             f"solver_options must be a dict of CLARABEL settings or None, got "

@@ -41,13 +41,12 @@ from forcefit.regressors.engine import (
     Method,
     ZeroColumns,
     _check_blocks,
-    _check_choice,
-    _check_number,
     _check_solver_settings,
     _fit_data,
     _Objective,
     _solve_blocks,
 )
+from forcefit.validation import non_negative_number, number, one_of
 
 __all__ = [
     "NonNegativeElasticNet",
@@ -124,7 +123,7 @@ class NonNegativeLinearModel(RegressorMixin, BaseEstimator):
         return _Objective()
 
     def _check_hyperparameters(self) -> None:
-        _check_choice("method", self.method, METHODS)
+        one_of(METHODS)(self.method, "method")
         _check_solver_settings(self.tol, self.solver_options)
 
     def _solve(
@@ -250,7 +249,7 @@ class _AlphaModel(NonNegativeLinearModel):
 
     def _check_hyperparameters(self) -> None:
         super()._check_hyperparameters()
-        _check_number("alpha", self.alpha, low=0.0, low_open=False, high=None)
+        non_negative_number(self.alpha, "alpha")
 
 
 class NonNegativeRidge(_AlphaModel):
@@ -330,7 +329,7 @@ class NonNegativeElasticNet(_AlphaModel):
 
     def _check_hyperparameters(self) -> None:
         super()._check_hyperparameters()
-        _check_number("l1_ratio", self.l1_ratio, low=0.0, low_open=False, high=1.0)
+        number(0, 1)(self.l1_ratio, "l1_ratio")
 
     def _objective_terms(self) -> _Objective:
         alpha, ratio = float(self.alpha), float(self.l1_ratio)

@@ -28,16 +28,22 @@ from forcefit._typing import FloatArray, IntArray
 from forcefit.regressors.engine import (
     _ACTIVE_SET_MAX_ITER,
     SolverError,
-    _check_choice,
-    _check_number,
     _check_solver_settings,
     _fit_data,
-    _is_int,
     _nnls,
     _solution,
     _zero_column_error,
     clarabel_options,
     solve_clarabel,
+)
+from forcefit.validation import (
+    integer,
+    is_integer,
+    non_negative_number,
+    nonzero_int,
+    one_of,
+    optional,
+    positive_int,
 )
 
 __all__ = ["TimeVaryingCoefficients"]
@@ -718,26 +724,18 @@ class TimeVaryingCoefficients(RegressorMixin, BaseEstimator):
         self.n_jobs = n_jobs
 
     def _check_hyperparameters(self) -> None:
-        _check_choice("penalty", self.penalty, PENALTIES)
-        _check_choice("method", self.method, TIME_METHODS)
-        if self.alpha is not None:
-            _check_number("alpha", self.alpha, low=0.0, low_open=False, high=None)
+        one_of(PENALTIES)(self.penalty, "penalty")
+        one_of(TIME_METHODS)(self.method, "method")
+        optional(non_negative_number)(self.alpha, "alpha")
         _check_solver_settings(self.tol, self.solver_options)
-        _check_choice("selection", self.selection, SELECTIONS)
-        if not _is_int(self.cv) or self.cv < 2:
-            raise ValueError(f"cv must be an integer >= 2, got {self.cv!r}")
-        if self.cv_block_length is not None and (
-            not _is_int(self.cv_block_length) or self.cv_block_length < 1
-        ):
-            raise ValueError(
-                f"cv_block_length must be a positive integer or None, got {self.cv_block_length!r}"
-            )
-        if self.n_jobs is not None and (not _is_int(self.n_jobs) or self.n_jobs == 0):
-            raise ValueError(f"n_jobs must be a non-zero integer or None, got {self.n_jobs!r}")
+        one_of(SELECTIONS)(self.selection, "selection")
+        integer(2)(self.cv, "cv")
+        optional(positive_int)(self.cv_block_length, "cv_block_length")
+        optional(nonzero_int)(self.n_jobs, "n_jobs")
 
     def _grid(self, data: _TimeData) -> FloatArray:
         alphas = self.alphas
-        if alphas is None or _is_int(alphas):
+        if alphas is None or is_integer(alphas):
             n_alphas = _N_ALPHAS if alphas is None else int(alphas)
             if n_alphas < 1:
                 raise ValueError(f"alphas must be a positive integer or a grid, got {alphas!r}")
@@ -946,13 +944,12 @@ class TimeVaryingCoefficients(RegressorMixin, BaseEstimator):
             In increasing order.
         """
         check_is_fitted(self, ("coef_", "times_"))
-        if max_points is not None and (not _is_int(max_points) or max_points < 1):
-            raise ValueError(f"max_points must be a positive integer or None, got {max_points!r}")
+        optional(positive_int)(max_points, "max_points")
         scale = float(np.max(self.coef_)) if self.coef_.size else 0.0
         if threshold is None:
             threshold = 1e-3 * scale
         else:
-            _check_number("threshold", threshold, low=0.0, low_open=False, high=None)
+            non_negative_number(threshold, "threshold")
         if self.coef_.shape[0] < 2:
             return np.zeros(0, dtype=self.times_.dtype)
         step = np.diff(self.coef_, axis=0)  # (T - 1, K)

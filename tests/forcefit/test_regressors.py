@@ -575,14 +575,14 @@ def test_shape_and_weight_errors():
     [
         (
             NonNegativeLeastSquares(method="fast"),
-            r"method must be one of \('auto', 'exact', 'cvxpy'\), got 'fast'",
+            r"method must be one of \['auto', 'exact', 'cvxpy'\], got 'fast'",
         ),
         (NonNegativeRidge(alpha=-1.0), r"alpha must be a non-negative finite number, got -1.0"),
         (NonNegativeLasso(alpha=np.inf), r"alpha must be a non-negative finite number, got inf"),
         (NonNegativeElasticNet(alpha=-0.5), r"alpha must be a non-negative finite number"),
         (NonNegativeElasticNet(l1_ratio=1.5), r"l1_ratio must be a number in \[0, 1\], got 1.5"),
         (NonNegativeElasticNet(l1_ratio=-0.1), r"l1_ratio must be a number in \[0, 1\], got -0.1"),
-        (NonNegativeLeastSquares(tol=0.0), r"tol must be a positive number, got 0.0"),
+        (NonNegativeLeastSquares(tol=0.0), r"tol must be a positive finite number, got 0.0"),
         (NonNegativeLeastSquares(solver_options=3), r"solver_options must be a dict"),
     ],
     ids=repr,

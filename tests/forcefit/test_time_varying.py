@@ -345,16 +345,16 @@ def test_change_points_merges_a_split_jump_and_thresholds():
 @pytest.mark.parametrize(
     ("params", "message"),
     [
-        ({"penalty": "l1"}, r"penalty must be one of \('tv', 'l2'\), got 'l1'"),
-        ({"alpha": -1.0}, r"alpha must be a non-negative finite number, got -1.0"),
-        ({"alpha": np.nan}, r"alpha must be a non-negative finite number, got nan"),
-        ({"method": "exact"}, r"method must be one of \('clarabel', 'cvxpy'\), got 'exact'"),
+        ({"penalty": "l1"}, r"penalty must be one of \['tv', 'l2'\], got 'l1'"),
+        ({"alpha": -1.0}, r"alpha must be None or a non-negative finite number, got -1.0"),
+        ({"alpha": np.nan}, r"alpha must be None or a non-negative finite number, got nan"),
+        ({"method": "exact"}, r"method must be one of \['clarabel', 'cvxpy'\], got 'exact'"),
         ({"cv": 1}, r"cv must be an integer >= 2, got 1"),
-        ({"selection": "best"}, r"selection must be one of \('1se', 'min'\), got 'best'"),
-        ({"cv_block_length": 0}, r"cv_block_length must be a positive integer or None, got 0"),
+        ({"selection": "best"}, r"selection must be one of \['1se', 'min'\], got 'best'"),
+        ({"cv_block_length": 0}, r"cv_block_length must be None or a positive integer, got 0"),
         ({"alphas": [1.0, -2.0]}, r"alphas must be finite and non-negative"),
         ({"alphas": 0}, r"alphas must be a positive integer or a grid, got 0"),
-        ({"tol": 0.0}, r"tol must be a positive number, got 0.0"),
+        ({"tol": 0.0}, r"tol must be a positive finite number, got 0.0"),
         ({"solver_options": {"bogus": 1}, "alpha": 1.0}, r"'bogus' is not a CLARABEL setting"),
     ],
 )
@@ -396,7 +396,7 @@ def test_bad_inputs():
     fitted = model.fit(X, y, time=time)
     with pytest.raises(ValueError, match=r"time must have shape \(80,\) to match X, got \(3,\)"):
         fitted.predict(X, time[:3])
-    with pytest.raises(ValueError, match=r"max_points must be a positive integer or None, got 0"):
+    with pytest.raises(ValueError, match=r"max_points must be None or a positive integer, got 0"):
         fitted.change_points(max_points=0)
     with pytest.raises(ValueError, match=r"threshold must be a non-negative finite number"):
         fitted.change_points(threshold=-1.0)
