@@ -87,7 +87,6 @@ resamples are drawn up front from ``np.random.default_rng(seed)`` (or a given Ge
 from __future__ import annotations
 
 import itertools
-import numbers
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -103,6 +102,15 @@ from forcefit.data import Trajectories, TrajectorySet
 from forcefit.library import DesignMatrix, ForceLibrary, as_trajectory_set, harem, instance_frames
 from forcefit.metrics import directional_error, information_criteria, velocity_r2
 from forcefit.model import ForceModel, simulate_models
+from forcefit.validation import (
+    is_integer,
+    nonzero_int,
+    number,
+    one_of,
+    optional,
+    positive_int,
+    random_generator,
+)
 
 #: every held-out metric, and whether larger values are better
 METRICS: dict[str, bool] = {
@@ -155,28 +163,8 @@ def _check_data(data: Any, at_least: int = 2) -> TrajectorySet:
     return data
 
 
-def _check_confidence(confidence: Any) -> float:
-    if (
-        not isinstance(confidence, numbers.Real)
-        or isinstance(confidence, bool)
-        or not 0.0 < float(confidence) < 1.0
-    ):
-        raise ValueError(f"confidence must be a number in (0, 1), got {confidence!r}")
-    return float(confidence)
-
-
-def _check_n_boot(n_boot: Any) -> int:
-    if isinstance(n_boot, bool) or not isinstance(n_boot, numbers.Integral) or n_boot < 1:
-        raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
-    return int(n_boot)
-
-
-def _rng(seed: int | np.random.Generator | None) -> np.random.Generator:
-    if isinstance(seed, np.random.Generator):
-        return seed
-    if seed is None or (isinstance(seed, numbers.Integral) and not isinstance(seed, bool)):
-        return np.random.default_rng(seed)
-    raise ValueError(f"seed must be an integer, a numpy Generator or None, got {seed!r}")
+#: the level of an interval
+_confidence = number(0, 1, low_open=True, high_open=True)
 
 
 def _splits(cv: Any, data: TrajectorySet, groups: Any) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -190,7 +178,7 @@ def _splits(cv: Any, data: TrajectorySet, groups: Any) -> list[tuple[np.ndarray,
         )
     if cv is None:
         cv = LeaveOneGroupOut()
-    elif isinstance(cv, numbers.Integral) and not isinstance(cv, bool):
+    elif is_integer(cv):
         if cv < 2:
             raise ValueError(f"cv must be at least 2 folds, got {cv}")
         cv = GroupKFold(n_splits=int(cv))
@@ -211,11 +199,9 @@ def _splits(cv: Any, data: TrajectorySet, groups: Any) -> list[tuple[np.ndarray,
 
 
 def _n_jobs(n_jobs: Any) -> int:
-    if n_jobs is None:
-        return 1
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, numbers.Integral) or n_jobs == 0:
-        raise ValueError(f"n_jobs must be a non-zero integer or None, got {n_jobs!r}")
-    return int(n_jobs)
+    """joblib's workers: None is 1."""
+    jobs = optional(nonzero_int)(n_jobs, "n_jobs")
+    return 1 if jobs is None else jobs
 
 
 def _parallel(n_jobs: int, tasks: list[Callable[[], Any]]) -> list[Any]:
@@ -594,8 +580,7 @@ def compare_libraries(
     allowed = [*(m for m in METRICS if do_rollout or m not in ROLLOUT_METRICS)]
     if criteria:
         allowed += ["aic", "bic"]
-    if rank_by not in allowed:
-        raise ValueError(f"rank_by must be one of {allowed}, got {rank_by!r}")
+    one_of(allowed)(rank_by, "rank_by")
     splits = tuple(_splits(cv, data, groups))
     jobs = _n_jobs(n_jobs)
     tasks: list[Callable[[], Any]] = [
@@ -732,9 +717,9 @@ def ablation(
     """
     model = _check_model(model)
     data = _check_data(data)
-    confidence = _check_confidence(confidence)
-    n_boot = _check_n_boot(n_boot)
-    rng = _rng(seed)
+    confidence = _confidence(confidence, "confidence")
+    n_boot = positive_int(n_boot, "n_boot")
+    rng = random_generator(seed)
     library = model.library
     if not isinstance(library, ForceLibrary):
         raise ValueError("model.library must be set to the ForceLibrary to ablate, got None")
@@ -894,9 +879,9 @@ def bootstrap_coefficients(
     """
     model = _check_model(model)
     data = _check_data(data)
-    n_boot = _check_n_boot(n_boot)
-    confidence = _check_confidence(confidence)
-    rng = _rng(seed)
+    n_boot = positive_int(n_boot, "n_boot")
+    confidence = _confidence(confidence, "confidence")
+    rng = random_generator(seed)
     jobs = _n_jobs(n_jobs)
     design = model.design(data)
     fitted = clone(model).fit_design(design)
@@ -1087,7 +1072,7 @@ def grid_search(
         groups = instance_labels(data)
     if cv is None:
         cv = LeaveOneGroupOut()
-    elif isinstance(cv, numbers.Integral) and not isinstance(cv, bool):
+    elif is_integer(cv):
         cv = GroupKFold(n_splits=int(cv))
     jobs = _n_jobs(n_jobs)
     search = GridSearchCV(

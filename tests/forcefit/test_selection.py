@@ -347,5 +347,5 @@ def test_bad_inputs_are_named(small_harem):
         compare_libraries({"x": 3}, data)
     with pytest.raises(ValueError, match="candidates must hold at least one library or model"):
         compare_libraries({}, data)
-    with pytest.raises(ValueError, match="n_jobs must be a non-zero integer or None, got 0"):
+    with pytest.raises(ValueError, match="n_jobs must be None or a non-zero integer, got 0"):
         cross_validate_model(model, data, n_jobs=0)
