@@ -78,6 +78,7 @@ from studies._common.config import (
     data_setting,
     first,
     fps_setting,
+    read_data_csv,
     setting,
     settings,
 )
@@ -146,6 +147,7 @@ __all__ = [
     "positive_number",
     "positive_numbers",
     "read_cell",
+    "read_data_csv",
     "records",
     "reporter",
     "reporting",

@@ -32,11 +32,14 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, ClassVar, Self
+from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 from studies._common.checks import items_of, nonzero_int, one_of, optional, positive_number
 from studies._common.output import json_ready
 from studies._common.progress import log
+
+if TYPE_CHECKING:
+    from forcefit.data import TrajectorySet
 
 #: the key of a field's :class:`Setting` in its ``dataclasses.field`` metadata
 METADATA_KEY = "studies.setting"
@@ -119,20 +122,46 @@ def setting(
     return field(default=default, metadata={METADATA_KEY: meta})
 
 
-def data_setting(what: str, instead: str) -> Any:
+def data_setting(what: str, instead: str, omit_default: bool = True) -> Any:
     """The ``data`` setting of a study that fits data: a long CSV (:func:`forcefit.data.read_csv`).
 
     ``what`` says what the file must hold, ``instead`` what the study fits without it; the
-    setting is left out of the record at its default (None).
+    setting is left out of the record at its default (None) unless ``omit_default`` is False
+    (a study that recorded ``data: null`` before it took the setting from here). Read the file
+    with :func:`read_data_csv`.
     """
-    return setting(None, metavar="FILE.csv", omit_default=True,
+    return setting(None, metavar="FILE.csv", omit_default=omit_default,
                    help=f"long CSV instance,frame,id,role,x,y[,fps] {what} (default: {instead})")
 
 
-def fps_setting() -> Any:
+def fps_setting(omit_default: bool = True) -> Any:
     """The ``fps`` setting beside :func:`data_setting`: the frame rate of a CSV without an fps column."""
-    return setting(None, check=optional(positive_number), omit_default=True,
+    return setting(None, check=optional(positive_number), omit_default=omit_default,
                    help="frame rate of a --data CSV without an fps column")
+
+
+def read_data_csv(path: str | Path, fps: float | None = None) -> TrajectorySet:
+    """The ``data`` file of a study (:func:`forcefit.data.read_csv`), refused in the options' terms.
+
+    Raises
+    ------
+    FileNotFoundError
+        When there is no file at ``path``.
+    ValueError
+        When the file's header has the long CSV's columns but no ``fps`` and ``fps`` is None
+        ("give the frame rate with --fps"), and every error of :func:`~forcefit.data.read_csv`.
+    """
+    from forcefit.data import CSV_COLUMNS, read_csv
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"data file {str(path)!r} does not exist")
+    if fps is None:
+        with path.open(encoding="utf-8", errors="replace") as file:
+            header = [column.strip() for column in file.readline().split(",")]
+        if set(CSV_COLUMNS) <= set(header) and "fps" not in header:
+            raise ValueError(f"{str(path)!r} has no 'fps' column; give the frame rate with --fps")
+    return read_csv(path, fps=fps)
 
 
 class at_most:
@@ -318,6 +347,7 @@ __all__ = [
     "default_of",
     "first",
     "fps_setting",
+    "read_data_csv",
     "setting",
     "settings",
 ]

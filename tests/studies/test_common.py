@@ -170,3 +170,32 @@ def test_repeated_names_between_the_config_and_a_mode_are_refused():
 
     with pytest.raises(TypeError, match=r"repeat the names \['episodes'\]"):
         StudyDefinition(DemoConfig, run_demo, rows, "", modes=(Mode("x", "", Clash, print),)).parser()
+
+
+def test_the_data_setting_is_recorded_at_its_default_when_asked_and_its_file_read_in_the_options_terms(tmp_path):
+    from studies._common import data_setting, fps_setting, read_data_csv
+
+    @dataclass(frozen=True)
+    class DataConfig(StudyConfig):
+        study: ClassVar[str] = "data_demo"
+        data: str | None = data_setting("of anything", "the built-in data", omit_default=False)
+        fps: float | None = fps_setting(omit_default=False)
+
+    @dataclass(frozen=True)
+    class OmittedConfig(StudyConfig):
+        study: ClassVar[str] = "omitted_demo"
+        data: str | None = data_setting("of anything", "the built-in data")
+        fps: float | None = fps_setting()
+
+    assert DataConfig().record()["data"] is None and DataConfig().record()["fps"] is None
+    assert "data" not in OmittedConfig().record() and "fps" not in OmittedConfig().record()
+    with pytest.raises(FileNotFoundError, match="data file '.*missing.csv' does not exist"):
+        read_data_csv(tmp_path / "missing.csv")
+    path = tmp_path / "nofps.csv"
+    path.write_text("instance,frame,id,role,x,y\n1,0,S,herder,0,0\n1,0,m,follower,1,2\n")
+    with pytest.raises(ValueError, match="nofps.csv' has no 'fps' column; give the frame rate with --fps"):
+        read_data_csv(path)
+    assert read_data_csv(path, fps=30.0)["1"].fps == 30.0
+    (tmp_path / "other.csv").write_text("a,b\n1,2\n")  # not a long CSV: forcefit's reader says so
+    with pytest.raises(ValueError, match="is not a long CSV"):
+        read_data_csv(tmp_path / "other.csv")
