@@ -2,7 +2,9 @@
 
 ::
 
-    python -m studies.harem [--data FILE.csv] [--out DIR] [--width W] [--lowpass HZ] [--seed N]
+    python -m studies.harem [--data FILE.csv [--fps FPS]] [--out DIR] [--width BL] [--lowpass HZ]
+                            [--seed N] [--quick] [--instance-variation SD] [--linkage METHOD]
+                            [--no-one-mode] [--quiet]
 
 Without ``--data`` the study runs on the toolkit's synthetic harem
 (:func:`forcefit.datasets.load_harem`: 12 instances, six mares and a stallion, 30 fps, body
@@ -28,56 +30,26 @@ Fig. 4.11 / Table 4.2              ``fig4_11_rmse_without_attraction.png``,
 (beyond the thesis) every term     ``ablation.csv``, ``ablation_rmse.png``
 per mare and instance              ``errors.csv`` (RMSE and directional errors of every model)
 (synthetic data) truth             ``recovery.csv``, ``recovery.png``
-all numbers                        ``summary.json``, ``report.md``
+all numbers                        ``summary.json``, ``run.json``, ``report.md``
 =================================  ========================================================
 
-Definitions used throughout (stated again in ``summary.json``):
-
-RMSE
-    Position RMSE of a rollout per mare per instance, thesis eq. 4.8 *with the mean over time*
-    (:func:`forcefit.metrics.rollout_rmse`; the printed formula sums over time without dividing
-    by the number of frames, which would grow with the length of an instance). Rollouts start
-    from the observed frames 0 and 1 and move all fitted mares together (``mode="together"``),
-    the stallion and the mares that do not move in the instance replayed from the data. Mean and
-    SD are over all (mare, instance) pairs, the SD with ``ddof=1``.
-Moving mares
-    A mare counts in an instance when she gets at least 2 BL from her start in it (thesis
-    4.2.1); only her frames with a speed of at least 0.2 BL/s enter fits and directional errors.
-    :meth:`forcefit.model.ForceModel.simulate` rolls only the mares that move in an instance, so
-    the specific and the shared model are judged on the same (mare, instance) pairs.
-Directional error
-    ``1 - cos`` between model and observed velocity (eq. 4.9), averaged over every moving frame
-    of every moving mare of every instance. The headline ``directional_error_mean`` is that of
-    the shared model's rollout velocities, as in the thesis; the one-step versions (velocities
-    predicted from the observed state of each frame) are reported beside it.
-PCA (Fig. 4.9)
-    scikit-learn's PCA of the raw coefficient vectors (every feature is a unit vector or a mean
-    of unit vectors, so all coefficients are in BL/s). Its axes are fitted on the shared vectors
-    and the specific vectors whose every term is identified (``identified`` in
-    :attr:`forcefit.model.ForceModel.coefficients_`). A term that never acts in a specific fit's
-    rows, or acts only in a few grazing frames (design column RMS below the model's
-    ``min_activity``, 0.01), is left out of that fit by forcefit with the coefficient 0; such a
-    vector is projected onto the same axes and drawn hollow, so it neither hides nor dictates
-    the picture.
-Ablation
-    Each term in turn is dropped (``library.without(name)``) and both groupings are refitted.
-    All models roll in one batched simulation; a model without a term rolls in the full library
-    with that coefficient at 0, which is the same motion up to rounding.
-
-Run time on the default harem: about 12 s of CPU (one BLAS thread), most of it the batched
-rollouts (about 5 s) and the figures (about 5 s).
+The RMSE (eq. 4.8 with the mean over time), the moving mares (2 BL from the start, 0.2 BL/s),
+the directional errors (eq. 4.9, of rollouts and one step ahead) and the PCA of the coefficient
+vectors are defined in :data:`NOTES`, which ``summary.json`` and ``report.md`` repeat; the study
+page (``docs/studies/harem.md``) has them in full. The in-sample ablation drops each term in turn
+(``library.without(name)``), refits both groupings and rolls every model in one batch
+(:func:`forcefit.model.simulate_models`: a model without a term rolls in the full library with
+that coefficient at 0, the same motion up to rounding).
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
-import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -88,7 +60,7 @@ from scipy.cluster.hierarchy import dendrogram, linkage
 from scipy.spatial.distance import pdist
 from sklearn.decomposition import PCA
 
-from forcefit.data import TrajectorySet, read_csv
+from forcefit.data import TrajectorySet
 from forcefit.datasets import HAREM_SEED, load_harem
 from forcefit.library import ForceLibrary
 from forcefit.library import harem as harem_library
@@ -98,7 +70,24 @@ from forcefit.preprocess import lowpass as butterworth
 from forcefit.synthetic import HaremTruth
 from forcefit.synthetic import harem as synthetic_harem
 from forcefit.synthetic import summary as data_summary
-from studies._common import Progress, json_ready, write_summary
+from studies._common import (
+    Progress,
+    Result,
+    StudyConfig,
+    StudyDefinition,
+    data_setting,
+    fmt,
+    fps_setting,
+    json_ready,
+    non_negative_int,
+    non_negative_number,
+    optional,
+    positive_number,
+    read_data_csv,
+    setting,
+    start,
+    write_summary,
+)
 
 #: the thesis's numbers (sections 4.4 and 4.5); Tables 4.1 and 4.2 are images in the thesis,
 #: so their values are not reproduced here
@@ -125,6 +114,9 @@ RADII = {"repulsion": 4.0, "attraction": 7.0, "herder": 9.0, "synchronisation": 
 
 #: durations (s) of the three instances of the ``quick`` synthetic harem
 QUICK_DURATIONS = (6.0, 8.0, 10.0)
+
+#: the linkage methods of the clustering (:func:`scipy.cluster.hierarchy.linkage`)
+LINKAGES = ("single", "complete", "average", "weighted", "ward")
 
 #: tolerance of the recovery check: relative for non-zero true coefficients, absolute for zeros
 RECOVERY_RELATIVE_TOLERANCE = 0.10
@@ -162,102 +154,66 @@ NOTES = {
 
 
 @dataclass(frozen=True)
-class HaremConfig:
-    """Settings of the harem study.
+class HaremConfig(StudyConfig):
+    """Settings of the harem study (each field's help is its option's in ``--help``).
 
     Parameters
     ----------
+    quick : bool, default False
+        A small synthetic harem (three instances of 6-10 s) for tests and demonstrations.
     data : str or Path, optional
         Long CSV (``instance,frame,id,role,x,y[,fps]``) in body lengths; the synthetic harem
-        when not given.
-    out : str or Path, default "results/harem"
-        Directory for the figures and tables (created).
+        when not given. Not with ``quick`` or ``instance_variation``.
+    fps : float, optional
+        Frame rate of a ``data`` CSV without an ``fps`` column.
     width : float, default 1.0
         Width (BL) of the soft zone edges of the library (:func:`forcefit.library.harem`); 0 is
         the thesis's hard edges. The synthetic harem is generated with 1 BL edges.
     lowpass : float, optional
         Cutoff (Hz) of a Butterworth low-pass applied to the data before fitting; off by
         default (the synthetic harem is smoothed already, and most tracked data are too).
-    fps : float, optional
-        Frame rate of a CSV without an ``fps`` column.
     seed : int, default 0
         Seed of the synthetic harem (seed 0 is :func:`forcefit.datasets.load_harem`) and of the
         jitter in the strip plots.
-    quick : bool, default False
-        A small synthetic harem (three instances of 6-10 s) for tests and demonstrations.
     instance_variation : float, default 0.0
         For the synthetic harem: log-normal spread of the mares' coefficients between instances
         (:func:`forcefit.synthetic.harem`). 0, the default harem, gives every mare the same
         coefficients in every instance.
     linkage : str, default "average"
-        Linkage method of the hierarchical clustering (:func:`scipy.cluster.hierarchy.linkage`);
-        the thesis does not name its method.
+        Linkage method of the hierarchical clustering (:data:`LINKAGES`); the thesis does not
+        name its method.
     one_mode : bool, default True
         Also roll every mare alone, the others replayed from the data (``mode="one"``).
-    verbose : bool, default True
-        Print each step with its duration.
+    out, n_jobs, verbose
+        As in :class:`~studies._common.StudyConfig`; the study has no sweep, so ``n_jobs``
+        changes nothing.
     """
 
-    data: str | Path | None = None
-    out: str | Path = "results/harem"
-    width: float = 1.0
-    lowpass: float | None = None
-    fps: float | None = None
-    seed: int = 0
-    quick: bool = False
-    instance_variation: float = 0.0
-    linkage: str = "average"
-    one_mode: bool = True
-    verbose: bool = True
+    study: ClassVar[str] = "harem"
 
-    def validate(self) -> None:
-        """Raise ValueError naming the setting that is out of range."""
-        if not (isinstance(self.width, int | float) and math.isfinite(self.width) and self.width >= 0):
-            raise ValueError(f"width must be a non-negative number of BL, got {self.width!r}")
-        if self.lowpass is not None and not (math.isfinite(self.lowpass) and self.lowpass > 0):
-            raise ValueError(f"lowpass must be a positive cutoff in Hz, got {self.lowpass!r}")
-        if self.fps is not None and not (math.isfinite(self.fps) and self.fps > 0):
-            raise ValueError(f"fps must be a positive frame rate, got {self.fps!r}")
-        if not (math.isfinite(self.instance_variation) and self.instance_variation >= 0):
-            raise ValueError(
-                f"instance_variation must be non-negative, got {self.instance_variation!r}"
-            )
+    quick: bool = setting(False, quick=True, help="a small synthetic harem of three short instances")
+    # recorded at its default too (data: null), as before the setting came from studies._common
+    data: str | Path | None = data_setting("in body lengths", "the synthetic harem", omit_default=False)
+    fps: float | None = fps_setting(omit_default=False)
+    width: float = setting(1.0, metavar="BL", check=non_negative_number,
+                           help="soft zone-edge width; 0 for the thesis's hard edges")
+    lowpass: float | None = setting(None, metavar="HZ", check=optional(positive_number),
+                                    help="Butterworth low-pass the data first (off by default)")
+    seed: int = setting(0, check=non_negative_int, help="seed of the synthetic harem")
+    instance_variation: float = setting(0.0, metavar="SD", check=non_negative_number,
+                                        help="synthetic harem: spread of the coefficients between instances")
+    linkage: str = setting("average", choices=LINKAGES, help="linkage of the hierarchical clustering")
+    one_mode: bool = setting(True, help="skip the rollouts of each mare alone")
+
+    def check(self) -> None:
         if self.data is not None and self.quick:
             raise ValueError("quick selects the small synthetic harem; it cannot be used with data")
         if self.data is not None and self.instance_variation > 0:
             raise ValueError("instance_variation applies to the synthetic harem, not to data")
-        if self.linkage not in ("single", "complete", "average", "weighted", "ward"):
-            raise ValueError(
-                "linkage must be one of 'single', 'complete', 'average', 'weighted', 'ward', "
-                f"got {self.linkage!r}"
-            )
 
 
-@dataclass
-class HaremResult:
-    """What :func:`run` produced.
-
-    Attributes
-    ----------
-    config : HaremConfig
-    out : Path
-        Directory holding every file.
-    tables : dict of str to DataFrame
-        Every table, by file stem (``"errors"``, ``"table4_1_shared_coefficients"`` ...).
-    figures : dict of str to Path
-        Every saved PNG, by file stem.
-    summary : dict
-        The content of ``summary.json``.
-    seconds : float
-        Wall time of the run.
-    """
-
-    config: HaremConfig
-    out: Path
-    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
-    figures: dict[str, Path] = field(default_factory=dict)
-    summary: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0
+#: the result of :func:`run` (the common :class:`studies._common.Result`)
+HaremResult = Result
 
 
 # -- data -----------------------------------------------------------------------------------------
@@ -282,43 +238,24 @@ def _check_harem_data(data: TrajectorySet) -> None:
             )
 
 
-def _read_data(path: str | Path, fps: float | None) -> TrajectorySet:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"data file {str(path)!r} does not exist")
-    header = pd.read_csv(path, nrows=0, skipinitialspace=True)
-    if fps is None and "fps" not in [str(c).strip() for c in header.columns]:
-        raise ValueError(
-            f"{str(path)!r} has no 'fps' column; give the frame rate with --fps (HaremConfig.fps)"
-        )
-    return read_csv(path, fps=fps)
-
-
-def load_data(config: HaremConfig) -> tuple[TrajectorySet, HaremTruth | None, str]:
-    """The study's data, its truth (synthetic data only) and a one-line description."""
-    truth: HaremTruth | None
-    if config.data is not None:
-        data = _read_data(config.data, config.fps)
-        truth = None
+def load_data(
+    config: HaremConfig, data: TrajectorySet | None = None
+) -> tuple[TrajectorySet, HaremTruth | None, str]:
+    """The study's data (``data`` if given), its truth (synthetic data only) and a description."""
+    truth: HaremTruth | None = None
+    if data is not None:
+        description = f"trajectories given to run() ({len(data)} instances)"
+    elif config.data is not None:
+        data = read_data_csv(config.data, config.fps)
         description = f"{config.data} ({len(data)} instances)"
-    elif config.quick:
-        data, truth = synthetic_harem(
-            n_instances=len(QUICK_DURATIONS),
-            seed=config.seed,
-            durations=QUICK_DURATIONS,
-            instance_variation=config.instance_variation,
-        )
-        description = (
-            f"quick synthetic harem (seed {config.seed}, instance_variation "
-            f"{config.instance_variation}, {len(data)} instances)"
-        )
-    elif config.seed == HAREM_SEED and config.instance_variation == 0:
+    elif config.seed == HAREM_SEED and config.instance_variation == 0 and not config.quick:
         data, truth = load_harem(return_truth=True)
         description = f"synthetic harem forcefit.datasets.load_harem() ({len(data)} instances)"
     else:
-        data, truth = synthetic_harem(seed=config.seed, instance_variation=config.instance_variation)
+        sizes = {"n_instances": len(QUICK_DURATIONS), "durations": QUICK_DURATIONS} if config.quick else {}
+        data, truth = synthetic_harem(seed=config.seed, instance_variation=config.instance_variation, **sizes)
         description = (
-            f"synthetic harem (seed {config.seed}, instance_variation "
+            f"{'quick ' if config.quick else ''}synthetic harem (seed {config.seed}, instance_variation "
             f"{config.instance_variation}, {len(data)} instances)"
         )
     _check_harem_data(data)
@@ -366,59 +303,6 @@ ERROR_COLUMNS = [
 ]
 
 
-def per_instance(
-    model: ForceModel,
-    keys: Sequence[tuple[str, str]],
-    *,
-    rename: Mapping[str, str] | None = None,
-    terms: Sequence[str] | None = None,
-) -> pd.DataFrame:
-    """The coefficients of ``model`` for the (instance, individual) ``keys``, as a tidy table.
-
-    A model built from this table (:meth:`ForceModel.from_coefficients`) rolls those of them
-    that move in their instance; the others are replayed from the data. ``rename`` maps instance
-    labels to the labels written in the table. ``terms`` lists the terms to write, in a larger
-    library than the model's: a term the model lacks gets the coefficient 0, which moves an
-    individual exactly as the model without the term does.
-    """
-    names = list(model.terms_) if terms is None else list(terms)
-    missing = [t for t in model.terms_ if t not in names]
-    if missing:
-        raise ValueError(f"terms must include every term of the model; {missing} are missing")
-    rows = []
-    for instance, individual in keys:
-        coef = model.coefficients(instance, individual)
-        if coef is None:
-            continue
-        value = dict(zip(model.terms_, coef.tolist(), strict=True))
-        label = instance if rename is None else rename[instance]
-        rows.extend((label, individual, t, float(value.get(t, 0.0))) for t in names)
-    return pd.DataFrame(rows, columns=["instance", "individual", "term", "value"])
-
-
-def _common_library(models: Mapping[str, ForceModel]) -> ForceLibrary:
-    """The library of the model with the most terms, if every model's terms are among its own."""
-    names = list(models)
-    widest = max(names, key=lambda n: len(models[n].library_))
-    library = models[widest].library_
-    first = models[names[0]]
-    for name in names:
-        model = models[name]
-        for attr in ("target", "reference", "min_speed", "min_displacement"):
-            if getattr(model, attr) != getattr(first, attr):
-                raise ValueError(
-                    f"models {names[0]!r} and {name!r} differ in {attr}; evaluate batches models "
-                    "that share the target and the moving thresholds"
-                )
-        for term in model.library_:
-            if term.name not in library or library[term.name] != term:
-                raise ValueError(
-                    f"model {name!r} has the term {term!r}, which the library of model "
-                    f"{widest!r} lacks; evaluate batches models whose terms are all in one library"
-                )
-    return library
-
-
 def _finite_mean(values: np.ndarray) -> float:
     values = values[np.isfinite(values)]
     return float(values.mean()) if values.size else float("nan")
@@ -452,8 +336,6 @@ def evaluate(
     dict of name to Evaluation
     """
     names = list(models)
-    if not names:
-        raise ValueError("models must name at least one fitted model")
     alone = set(names) if one_mode is True else set() if one_mode is False else set(one_mode)
     unknown = alone - set(names)
     if unknown:
@@ -524,17 +406,6 @@ def wide_coefficients(model: ForceModel, order: Sequence[str] | None = None) -> 
     index = pd.Index([k[1] for k in model.groups_], name="individual")
     wide = pd.DataFrame(model.coef_, index=index, columns=list(model.terms_))
     return wide if order is None else wide.loc[[i for i in order if i in index]]
-
-
-def determined_fits(model: ForceModel) -> np.ndarray:
-    """Which fits of ``model`` have every term identified, in the order of ``model.groups_``.
-
-    forcefit leaves a term out of a fit (coefficient 0, ``identified`` False in
-    :attr:`ForceModel.coefficients_`) when its design column's RMS over the fit's rows is below
-    the model's ``min_activity``: it never acts there, or only in a few grazing frames, so its
-    coefficient would say little about the animal. Boolean array of shape (n_groups,).
-    """
-    return model.identified_.all(axis=1)
 
 
 def recovery_table(model: ForceModel, truth: HaremTruth) -> pd.DataFrame:
@@ -698,9 +569,9 @@ def pca_figure(scores: pd.DataFrame, ratio: np.ndarray, colours: dict[str, Any])
     """Coefficient vectors in their first two principal components (thesis Fig. 4.9).
 
     The axes are fitted on the shared vectors and the specific vectors whose every coefficient
-    is determined (:func:`determined_fits`); the other specific vectors are projected onto them
-    and drawn hollow. When a few vectors lie far from the rest, a second panel zooms on the central 95 % of the points and every shared
-    vector, and the first panel names the far ones.
+    is identified (``VectorAnalysis.determined``); the other specific vectors are projected onto
+    them and drawn hollow. When a few vectors lie far from the rest, a second panel zooms on the
+    central 95 % of the points and every shared vector, and the first panel names the far ones.
     """
     has_pc2 = "pc2" in scores
     xy = np.column_stack([scores["pc1"], scores["pc2"] if has_pc2 else np.zeros(len(scores))])
@@ -819,8 +690,124 @@ def recovery_figure(table: pd.DataFrame, colours: dict[str, Any]) -> Figure:
     return fig
 
 
+# -- the analyses of the coefficient vectors -------------------------------------------------------
+@dataclass
+class VectorAnalysis:
+    """The PCA (Fig. 4.9) and the clustering (Fig. 4.10) of the fitted coefficient vectors.
+
+    ``scores`` has a row per vector (kind "specific" or "shared", instance, individual,
+    determined: every term identified, in_fit: among the vectors the axes are fitted on, pc1[,
+    pc2]); ``explained`` is the explained variance ratio of the axes and ``explained_all`` that
+    of a PCA of every vector; ``determined`` says which specific fits have every term
+    identified. ``within`` holds the distances (BL/s) of the determined specific vectors from
+    their mare's shared vector, ``between`` those between the shared vectors. ``link`` is the
+    linkage matrix of the shared vectors (None for fewer than two mares), ``clusters`` the same
+    with every cluster's members, ``closest`` the two mares (or groups) joined first.
+    """
+
+    scores: pd.DataFrame
+    explained: list[float]
+    explained_all: list[float]
+    determined: np.ndarray
+    within: np.ndarray
+    between: np.ndarray
+    link: np.ndarray | None
+    clusters: pd.DataFrame
+    closest: list[str]
+
+    @property
+    def ratio(self) -> np.ndarray:
+        """The explained variance ratio of two axes (0 for a missing second axis), shape (2,)."""
+        ratio = np.zeros(2)
+        ratio[: len(self.explained)] = self.explained
+        return ratio
+
+
+def analyse_vectors(specific: ForceModel, shared: ForceModel, method: str = "average") -> VectorAnalysis:
+    """PCA of the specific and shared vectors and hierarchical clustering of the shared ones.
+
+    The PCA axes are fitted on the shared vectors and the specific vectors whose every term is
+    identified (all of them when fewer than three are); the clustering uses ``method`` linkage
+    and Euclidean distances.
+    """
+    spec_coef, shared_coef = specific.coef_, shared.coef_
+    determined = specific.identified_.all(axis=1)
+    stacked = np.vstack([spec_coef, shared_coef])
+    in_fit = np.concatenate([determined, np.ones(len(shared_coef), dtype=bool)])
+    scores = pd.DataFrame(
+        {
+            "kind": ["specific"] * len(spec_coef) + ["shared"] * len(shared_coef),
+            "instance": [k[0] for k in specific.groups_ + shared.groups_],
+            "individual": [k[1] for k in specific.groups_ + shared.groups_],
+            "determined": in_fit.copy(),
+        }
+    )
+    if in_fit.sum() < 3:  # too few determined vectors to find axes: use them all
+        in_fit[:] = True
+    n_components = min(2, int(in_fit.sum()) - 1, stacked.shape[1])
+    pca = PCA(n_components=n_components).fit(stacked[in_fit])
+    projected = pca.transform(stacked)
+    pca_all = PCA(n_components=min(2, len(stacked) - 1, stacked.shape[1])).fit(stacked)
+    scores["in_fit"] = in_fit
+    for c in range(n_components):
+        scores[f"pc{c + 1}"] = projected[:, c]
+    # how far the (determined) specific vectors lie from their mare's shared vector, against
+    # how far the shared vectors lie from each other (coefficient space, BL/s)
+    row_of = {k[1]: g for g, k in enumerate(shared.groups_)}
+    own = shared_coef[[row_of[k[1]] for k in specific.groups_]]
+    within = np.linalg.norm(spec_coef - own, axis=1)[determined]
+
+    ids = [k[1] for k in shared.groups_]
+    link, clusters, closest = None, pd.DataFrame(), []
+    if len(ids) >= 2:
+        link = linkage(shared_coef, method=method, metric="euclidean")
+        clusters = pd.DataFrame(link, columns=["cluster_a", "cluster_b", "distance", "size"])
+
+        def members(c: int) -> list[str]:
+            if c < len(ids):
+                return [ids[c]]
+            row = link[c - len(ids)]
+            return members(int(row[0])) + members(int(row[1]))
+
+        clusters["members"] = [" ".join(sorted(members(len(ids) + k))) for k in range(len(link))]
+        closest = members(int(link[0, 0])) + members(int(link[0, 1]))
+    return VectorAnalysis(
+        scores=scores, explained=[float(v) for v in pca.explained_variance_ratio_],
+        explained_all=[float(v) for v in pca_all.explained_variance_ratio_],
+        determined=determined, within=within, between=pdist(shared_coef), link=link,
+        clusters=clusters, closest=closest,
+    )
+
+
+def typical_instance(evaluation: Evaluation) -> str:
+    """The instance whose mean RMSE is the nearest to the median's (the one Fig. 4.8 shows)."""
+    per_instance = evaluation.errors.groupby("instance", sort=False)["rmse"].mean()
+    return str((per_instance - per_instance.median()).abs().idxmin())
+
+
+def ablation_table(evaluations: Mapping[str, Evaluation], library: ForceLibrary) -> pd.DataFrame:
+    """Mean ± SD rollout RMSE and directional errors of the full models and each without a term.
+
+    ``evaluations`` holds ``"specific"``, ``"shared"`` and ``"<grouping>_without_<term>"`` for
+    every term of ``library``; ``rmse_change`` is against the full model of the same grouping.
+    """
+    groupings = ("specific", "shared")
+    runs = [("none", grouping, evaluations[grouping]) for grouping in groupings]
+    runs += [(name, grouping, evaluations[f"{grouping}_without_{name}"])
+             for name in library.names for grouping in groupings]
+    table = pd.DataFrame(
+        [(removed, grouping, *_mean_sd(ev.rmse), len(ev.rmse), ev.directional_error_rollout,
+          ev.directional_error_one_step) for removed, grouping, ev in runs],
+        columns=["removed", "grouping", "rmse_mean", "rmse_sd", "n", "directional_error",
+                 "directional_error_one_step"],
+    )
+    full = table[table["removed"] == "none"].set_index("grouping")["rmse_mean"]
+    table["rmse_change"] = table["rmse_mean"] - table["grouping"].map(full)
+    return table
+
+
 # -- the study ------------------------------------------------------------------------------------
-def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None) -> HaremResult:
+def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None) -> Result:
     """Run the chapter-4 study and write every figure and table to ``config.out``.
 
     Parameters
@@ -833,27 +820,19 @@ def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None)
 
     Returns
     -------
-    HaremResult
+    Result
+        Tables and figures by file stem (``"errors"``, ``"table4_1_shared_coefficients"``,
+        ``"fig4_9_pca"`` ...).
     """
-    config = HaremConfig() if config is None else config
-    config.validate()
-    start = time.perf_counter()
+    config, out, clock = start(HaremConfig, config)
     progress = Progress("harem", config.verbose, stream="stderr")
-    out = Path(config.out)
-    result = HaremResult(config=config, out=out)
+    result = Result(config=config, out=out)
     tables, figures = result.tables, result.figures
     rng = np.random.default_rng(config.seed)
 
     with progress.step("load data"):
-        if data is not None:
-            _check_harem_data(data)
-            truth, description = None, f"trajectories given to run() ({len(data)} instances)"
-            if config.lowpass is not None:
-                data = butterworth(data, cutoff=config.lowpass)
-        else:
-            data, truth, description = load_data(config)
+        data, truth, description = load_data(config, data)
         library = harem_library(width=config.width, **RADII)
-        out.mkdir(parents=True, exist_ok=True)
         colours = mare_colours(data.followers)
         tables["data_summary"] = data_summary(data)
 
@@ -883,7 +862,6 @@ def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None)
             models, data, one_mode=("specific", "shared") if config.one_mode else False
         )
         specific, shared = evaluations["specific"], evaluations["shared"]
-        ablated = {name: evaluations[name] for name in reduced_models}
 
     with progress.step("figures 4.4-4.8"):
         for ev, (rmse_no, path_no), scope in ((specific, (4, 5), "per instance"),
@@ -902,9 +880,7 @@ def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None)
                                     f"coefficients (each mare {scope})"),
                 out / f"{path_name}.png",
             )
-        # Fig. 4.8 shows one instance: the one whose mean shared RMSE is the median's nearest
-        per_instance_rmse = shared.errors.groupby("instance", sort=False)["rmse"].mean()
-        typical = str((per_instance_rmse - per_instance_rmse.median()).abs().idxmin())
+        typical = typical_instance(shared)
         rollout = next(r for r in shared.rollouts if r.instance == typical)
         err = rollout.directional_error()
         figures["fig4_8_directional_error"] = _save(
@@ -918,78 +894,19 @@ def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None)
             out / "fig4_8_directional_error.png",
         )
 
-    with progress.step("PCA of the coefficient vectors (Fig. 4.9)"):
-        spec_coef = specific_model.coef_
-        shared_coef = shared_model.coef_
-        determined = determined_fits(specific_model)
-        stacked = np.vstack([spec_coef, shared_coef])
-        in_fit = np.concatenate([determined, np.ones(len(shared_coef), dtype=bool)])
-        scores = pd.DataFrame(
-            {
-                "kind": ["specific"] * len(spec_coef) + ["shared"] * len(shared_coef),
-                "instance": [k[0] for k in specific_model.groups_ + shared_model.groups_],
-                "individual": [k[1] for k in specific_model.groups_ + shared_model.groups_],
-                "determined": in_fit.copy(),
-            }
-        )
-        if in_fit.sum() < 3:  # too few determined vectors to find axes: use them all
-            in_fit[:] = True
-        n_components = min(2, int(in_fit.sum()) - 1, stacked.shape[1])
-        pca = PCA(n_components=n_components).fit(stacked[in_fit])
-        projected = pca.transform(stacked)
-        pca_all = PCA(n_components=min(2, len(stacked) - 1, stacked.shape[1])).fit(stacked)
-        scores["in_fit"] = in_fit
-        for c in range(n_components):
-            scores[f"pc{c + 1}"] = projected[:, c]
-        tables["pca"] = scores
-        ratio = np.zeros(2)
-        ratio[:n_components] = pca.explained_variance_ratio_
-        figures["fig4_9_pca"] = _save(pca_figure(scores, ratio, colours), out / "fig4_9_pca.png")
-        # how far the (determined) specific vectors lie from their mare's shared vector, against
-        # how far the shared vectors lie from each other (coefficient space, BL/s)
-        row_of = {k[1]: g for g, k in enumerate(shared_model.groups_)}
-        own = shared_coef[[row_of[k[1]] for k in specific_model.groups_]]
-        within = np.linalg.norm(spec_coef - own, axis=1)[determined]
-        between = pdist(shared_coef)
-
-    with progress.step("hierarchical clustering of the shared vectors (Fig. 4.10)"):
-        ids = [k[1] for k in shared_model.groups_]
-        if len(ids) >= 2:
-            link = linkage(shared_coef, method=config.linkage, metric="euclidean")
-            clusters = pd.DataFrame(link, columns=["cluster_a", "cluster_b", "distance", "size"])
-            n_leaves = len(ids)
-
-            def members(c: int) -> list[str]:
-                if c < n_leaves:
-                    return [ids[c]]
-                row = link[c - n_leaves]
-                return members(int(row[0])) + members(int(row[1]))
-
-            clusters["members"] = [
-                " ".join(sorted(members(n_leaves + k))) for k in range(len(link))
-            ]
-            closest = members(int(link[0, 0])) + members(int(link[0, 1]))
-        else:
-            link, clusters, closest = None, pd.DataFrame(), []
-        tables["clustering"] = clusters
+    with progress.step("PCA and hierarchical clustering of the coefficient vectors (Figs. 4.9, 4.10)"):
+        vectors = analyse_vectors(specific_model, shared_model, config.linkage)
+        tables["pca"] = vectors.scores
+        figures["fig4_9_pca"] = _save(pca_figure(vectors.scores, vectors.ratio, colours), out / "fig4_9_pca.png")
+        tables["clustering"] = vectors.clusters
         figures["fig4_10_dendrogram"] = _save(
-            dendrogram_figure(link, ids, colours, config.linkage), out / "fig4_10_dendrogram.png"
+            dendrogram_figure(vectors.link, [k[1] for k in shared_model.groups_], colours, config.linkage),
+            out / "fig4_10_dendrogram.png",
         )
 
     with progress.step("ablation table and figures (Fig. 4.11, Table 4.2)"):
-        runs = [("none", grouping, evaluations[grouping]) for grouping in ("specific", "shared")]
-        runs += [(name, grouping, ablated[f"{grouping}_without_{name}"])
-                 for name in library.names for grouping in ("specific", "shared")]
-        ablation = pd.DataFrame(
-            [(removed, grouping, *_mean_sd(ev.rmse), len(ev.rmse), ev.directional_error_rollout,
-              ev.directional_error_one_step) for removed, grouping, ev in runs],
-            columns=["removed", "grouping", "rmse_mean", "rmse_sd", "n", "directional_error",
-                     "directional_error_one_step"],
-        )
-        full = ablation[ablation["removed"] == "none"].set_index("grouping")["rmse_mean"]
-        ablation["rmse_change"] = ablation["rmse_mean"] - ablation["grouping"].map(full)
-        tables["ablation"] = ablation
-        without = ablated["shared_without_attraction"]
+        ablation = tables["ablation"] = ablation_table(evaluations, library)
+        without = evaluations["shared_without_attraction"]
         tables["table4_2_shared_without_attraction"] = wide_coefficients(
             without.model, data.followers
         ).reset_index()
@@ -1001,30 +918,56 @@ def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None)
             out / "fig4_11_rmse_without_attraction.png",
         )
         figures["ablation_rmse"] = _save(ablation_figure(ablation), out / "ablation_rmse.png")
-
-    errors = pd.concat(
-        [specific.errors, shared.errors, *(ev.errors for ev in ablated.values())],
+    tables["errors"] = pd.concat(
+        [specific.errors, shared.errors, *(evaluations[name].errors for name in reduced_models)],
         ignore_index=True,
     )
-    tables["errors"] = errors
 
-    summary: dict[str, Any] = {"data": description, "library": repr(library),
-                               "zone_width_bl": config.width, "radii_bl": RADII}
+    summary = _summary(config, data, description, library, tables, evaluations, vectors, specific_model)
+    if truth is not None:
+        with progress.step("recovered vs true coefficients"):
+            recovery = tables["recovery"] = recovery_table(shared_model, truth)
+            figures["recovery"] = _save(recovery_figure(recovery, colours), out / "recovery.png")
+            summary.update(_recovery_summary(recovery, library == truth.library))
+
+    with progress.step("write tables, summary.json and report.md"):
+        for name, table in tables.items():
+            table.to_csv(out / f"{name}.csv", index=False)
+        summary["seconds"] = round(clock(), 2)
+        summary["timings_s"] = dict(progress.timings)
+        summary["notes"] = NOTES
+        summary["config"] = config.record()
+        summary["thesis"] = THESIS
+        summary = json_ready(summary)
+        write_summary(out, summary)
+        (out / "report.md").write_text(report(summary, tables, figures))
+    result.summary = summary
+    result.seconds = clock()
+    progress.say(f"done in {result.seconds:.1f} s; results in {out}")
+    return result
+
+
+def _summary(config: HaremConfig, data: TrajectorySet, description: str, library: ForceLibrary,
+             tables: dict[str, pd.DataFrame], evaluations: Mapping[str, Evaluation], vectors: VectorAnalysis,
+             specific_model: ForceModel) -> dict[str, Any]:
+    """The numbers of ``summary.json`` (without the notes, the configuration and the thesis)."""
+    specific, shared = evaluations["specific"], evaluations["shared"]
     durations = tables["data_summary"]["duration_s"]
     spreads = tables["data_summary"]["initial_mean_pairwise_bl"]
-    summary.update(
-        {
-            "n_instances": len(data),
-            "n_followers": len(data.followers),
-            "n_moving_mare_instances": len(specific.errors),
-            "duration_range_s": [float(durations.min()), float(durations.max())],
-            "duration_mean_s": float(durations.mean()),
-            "initial_mean_pairwise_range_bl": [float(spreads.min()), float(spreads.max())],
-        }
-    )
+    summary: dict[str, Any] = {
+        "data": description,
+        "library": repr(library),
+        "zone_width_bl": config.width,
+        "radii_bl": RADII,
+        "n_instances": len(data),
+        "n_followers": len(data.followers),
+        "n_moving_mare_instances": len(specific.errors),
+        "duration_range_s": [float(durations.min()), float(durations.max())],
+        "duration_mean_s": float(durations.mean()),
+        "initial_mean_pairwise_range_bl": [float(spreads.min()), float(spreads.max())],
+    }
     for label, ev in (("specific", specific), ("shared", shared)):
-        mean, sd = _mean_sd(ev.errors["rmse"].to_numpy())
-        summary[f"rmse_{label}_mean"], summary[f"rmse_{label}_sd"] = mean, sd
+        summary[f"rmse_{label}_mean"], summary[f"rmse_{label}_sd"] = _mean_sd(ev.errors["rmse"].to_numpy())
         if config.one_mode:
             mean, sd = _mean_sd(ev.errors["rmse_one"].to_numpy())
             summary[f"rmse_{label}_one_mean"], summary[f"rmse_{label}_one_sd"] = mean, sd
@@ -1033,26 +976,19 @@ def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None)
     summary["directional_error_specific_mean"] = specific.directional_error_rollout
     summary["directional_error_one_step_shared_mean"] = shared.directional_error_one_step
     summary["directional_error_one_step_specific_mean"] = specific.directional_error_one_step
-    summary["directional_error_instance"] = typical
-    mean, sd = _mean_sd(without.rmse)
-    summary["rmse_without_attraction_mean"], summary["rmse_without_attraction_sd"] = mean, sd
-    mean, sd = _mean_sd(ablated["specific_without_attraction"].rmse)
-    summary["rmse_specific_without_attraction_mean"] = mean
-    summary["rmse_specific_without_attraction_sd"] = sd
+    summary["directional_error_instance"] = typical_instance(shared)
+    for key, grouping in (("rmse_without_attraction", "shared"), ("rmse_specific_without_attraction", "specific")):
+        summary[f"{key}_mean"], summary[f"{key}_sd"] = _mean_sd(evaluations[f"{grouping}_without_attraction"].rmse)
     summary["attraction_shared"] = {
         str(i): float(v)
         for i, v in tables["table4_1_shared_coefficients"].set_index("individual")["attraction"].items()
     }
-    summary["pca_explained_variance_ratio"] = [float(v) for v in pca.explained_variance_ratio_]
-    summary["pca_explained_variance_ratio_all_vectors"] = [
-        float(v) for v in pca_all.explained_variance_ratio_
-    ]
-    summary["specific_fits_determined"] = int(determined.sum())
-    summary["specific_fits"] = len(determined)
-    summary["specific_to_shared_distance_median"] = (
-        float(np.median(within)) if within.size else None
-    )
-    summary["shared_pairwise_distance_median"] = float(np.median(between)) if between.size else None
+    summary["pca_explained_variance_ratio"] = vectors.explained
+    summary["pca_explained_variance_ratio_all_vectors"] = vectors.explained_all
+    summary["specific_fits_determined"] = int(vectors.determined.sum())
+    summary["specific_fits"] = len(vectors.determined)
+    summary["specific_to_shared_distance_median"] = float(np.median(vectors.within)) if vectors.within.size else None
+    summary["shared_pairwise_distance_median"] = float(np.median(vectors.between)) if vectors.between.size else None
     spec_table = tables["coefficients_specific"]
     summary["min_activity"] = specific_model.min_activity
     summary["specific_coefficients_not_identified"] = int((~spec_table["identified"]).sum())
@@ -1062,69 +998,36 @@ def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None)
         "value": float(top["value"]), "rms": float(top["rms"]),
     }
     summary["clustering_linkage"] = config.linkage
-    summary["clustering_closest_pair"] = sorted(closest)
+    summary["clustering_closest_pair"] = sorted(vectors.closest)
     summary["ablation"] = {
         f"{row.grouping}_without_{row.removed}" if row.removed != "none" else row.grouping: {
             "rmse_mean": row.rmse_mean, "rmse_sd": row.rmse_sd
         }
-        for row in ablation.itertuples(index=False)
+        for row in tables["ablation"].itertuples(index=False)
     }
-
-    if truth is not None:
-        with progress.step("recovered vs true coefficients"):
-            recovery = recovery_table(shared_model, truth)
-            tables["recovery"] = recovery
-            figures["recovery"] = _save(recovery_figure(recovery, colours), out / "recovery.png")
-            nonzero = recovery["true"] > 0
-            summary["recovery_max_relative_error"] = float(recovery.loc[nonzero, "rel_error"].max())
-            summary["recovery_max_abs_error_zero_terms"] = (
-                float(recovery.loc[~nonzero, "abs_error"].max()) if (~nonzero).any() else 0.0
-            )
-            summary["recovery_within_tolerance"] = bool(recovery["within_tolerance"].all())
-            summary["recovery_rule"] = (
-                f"relative error <= {RECOVERY_RELATIVE_TOLERANCE:.0%} for non-zero true "
-                f"coefficients, absolute error <= {RECOVERY_ABSOLUTE_TOLERANCE} for zeros"
-            )
-            summary["library_matches_truth"] = bool(library == truth.library)
-            columns = ["individual", "term", "true", "recovered", "abs_error", "rel_error"]
-            worst = recovery[nonzero].sort_values("rel_error", ascending=False).head(3)
-            summary["recovery_worst_relative"] = worst[columns].to_dict(orient="records")
-            worst = recovery[~nonzero].sort_values("abs_error", ascending=False).head(1)
-            summary["recovery_worst_zero_term"] = worst[columns].to_dict(orient="records")
-
-    with progress.step("write tables, summary.json and report.md"):
-        for name, table in tables.items():
-            table.to_csv(out / f"{name}.csv", index=False)
-        result.seconds = time.perf_counter() - start
-        summary["seconds"] = round(result.seconds, 2)
-        summary["timings_s"] = dict(progress.timings)
-        summary["notes"] = NOTES
-        summary["config"] = {k: (str(v) if isinstance(v, Path) else v)
-                             for k, v in asdict(config).items()}
-        summary["thesis"] = THESIS
-        summary = json_ready(summary)
-        write_summary(out, summary)
-        (out / "report.md").write_text(report(summary, tables, figures))
-    result.summary = summary
-    result.seconds = time.perf_counter() - start
-    progress.say(f"done in {result.seconds:.1f} s; results in {out}")
-    return result
+    return summary
 
 
-def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> HaremResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "harem"``.
-
-    The study has no sweep (one fit of each grouping), so ``n_jobs`` is not used.
-    """
-    return run(HaremConfig(out=Path(out) / "harem", quick=quick, verbose=verbose))
-
-
-def _fmt(value: Any, digits: int = 2) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.{digits}f}"
-    return str(value)
+def _recovery_summary(recovery: pd.DataFrame, library_matches_truth: bool) -> dict[str, Any]:
+    """The recovery numbers of ``summary.json``: largest errors, the rule, the worst terms."""
+    nonzero = recovery["true"] > 0
+    columns = ["individual", "term", "true", "recovered", "abs_error", "rel_error"]
+    return {
+        "recovery_max_relative_error": float(recovery.loc[nonzero, "rel_error"].max()),
+        "recovery_max_abs_error_zero_terms": (
+            float(recovery.loc[~nonzero, "abs_error"].max()) if (~nonzero).any() else 0.0
+        ),
+        "recovery_within_tolerance": bool(recovery["within_tolerance"].all()),
+        "recovery_rule": (
+            f"relative error <= {RECOVERY_RELATIVE_TOLERANCE:.0%} for non-zero true "
+            f"coefficients, absolute error <= {RECOVERY_ABSOLUTE_TOLERANCE} for zeros"
+        ),
+        "library_matches_truth": library_matches_truth,
+        "recovery_worst_relative": recovery[nonzero].sort_values("rel_error", ascending=False)
+        .head(3)[columns].to_dict(orient="records"),
+        "recovery_worst_zero_term": recovery[~nonzero].sort_values("abs_error", ascending=False)
+        .head(1)[columns].to_dict(orient="records"),
+    }
 
 
 def report(summary: dict[str, Any], tables: dict[str, pd.DataFrame], figures: dict[str, Path]) -> str:
@@ -1134,7 +1037,7 @@ def report(summary: dict[str, Any], tables: dict[str, pd.DataFrame], figures: di
     top = s["largest_specific_coefficient"]
 
     def pm(prefix: str, source: dict[str, Any], digits: int = 2) -> str:
-        return f"{_fmt(source[prefix + '_mean'], digits)} ± {_fmt(source[prefix + '_sd'], digits)}"
+        return f"{fmt(source[prefix + '_mean'], digits)} ± {fmt(source[prefix + '_sd'], digits)}"
 
     lines = [
         "# Chapter 4: the harem force model",
@@ -1148,10 +1051,10 @@ def report(summary: dict[str, Any], tables: dict[str, pd.DataFrame], figures: di
         f"| 4.4.1: {t['n_instances']} instances of {t['duration_range_s'][0]}-"
         f"{t['duration_range_s'][1]} s (mean {t['duration_mean_s']} s), spreads "
         f"{t['initial_mean_pairwise_range_bl'][0]}-{t['initial_mean_pairwise_range_bl'][1]} BL "
-        f"| {s['n_instances']} instances of {_fmt(s['duration_range_s'][0])}-"
-        f"{_fmt(s['duration_range_s'][1])} s (mean {_fmt(s['duration_mean_s'])} s), spreads "
-        f"{_fmt(s['initial_mean_pairwise_range_bl'][0])}-"
-        f"{_fmt(s['initial_mean_pairwise_range_bl'][1])} BL | data_summary.csv |",
+        f"| {s['n_instances']} instances of {fmt(s['duration_range_s'][0], 2)}-"
+        f"{fmt(s['duration_range_s'][1], 2)} s (mean {fmt(s['duration_mean_s'], 2)} s), spreads "
+        f"{fmt(s['initial_mean_pairwise_range_bl'][0], 2)}-"
+        f"{fmt(s['initial_mean_pairwise_range_bl'][1], 2)} BL | data_summary.csv |",
         f"| Fig. 4.4: RMSE specific {pm('rmse_specific', t)} BL | {pm('rmse_specific', s)} BL "
         f"({s['n_moving_mare_instances']} mare-instances) | fig4_4_rmse_specific.png, errors.csv |",
         "| Fig. 4.5: trajectories, specific | all instances | fig4_5_trajectories_specific.png |",
@@ -1160,14 +1063,14 @@ def report(summary: dict[str, Any], tables: dict[str, pd.DataFrame], figures: di
         f"| fig4_6_rmse_shared.png, errors.csv |",
         "| Fig. 4.7: trajectories, shared | all instances | fig4_7_trajectories_shared.png |",
         f"| Fig. 4.8: directional error {t['directional_error_mean']} | shared rollout "
-        f"{_fmt(s['directional_error_mean'], 3)} (specific "
-        f"{_fmt(s['directional_error_specific_mean'], 3)}; one-step shared "
-        f"{_fmt(s['directional_error_one_step_shared_mean'], 4)}), figure: instance "
+        f"{fmt(s['directional_error_mean'], 3)} (specific "
+        f"{fmt(s['directional_error_specific_mean'], 3)}; one-step shared "
+        f"{fmt(s['directional_error_one_step_shared_mean'], 4)}), figure: instance "
         f"{s['directional_error_instance']} | fig4_8_directional_error.png |",
         f"| Fig. 4.9: PCA, large variation of the specific vectors | explained variance "
         f"{', '.join(f'{v:.0%}' for v in s['pca_explained_variance_ratio'])}; specific vectors "
-        f"lie a median {_fmt(s['specific_to_shared_distance_median'])} BL/s from their shared "
-        f"vector, shared vectors a median {_fmt(s['shared_pairwise_distance_median'])} BL/s apart; "
+        f"lie a median {fmt(s['specific_to_shared_distance_median'], 2)} BL/s from their shared "
+        f"vector, shared vectors a median {fmt(s['shared_pairwise_distance_median'], 2)} BL/s apart; "
         f"{s['specific_fits'] - s['specific_fits_determined']} of {s['specific_fits']} specific "
         f"fits leave a term out (design column RMS < {s['min_activity']:g}: "
         f"{s['specific_coefficients_not_identified']} coefficients at 0; drawn hollow); largest "
@@ -1211,101 +1114,54 @@ def report(summary: dict[str, Any], tables: dict[str, pd.DataFrame], figures: di
     return "\n".join(lines)
 
 
-# -- command line ---------------------------------------------------------------------------------
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m studies.harem",
-        description="Chapter 4 of the thesis: fit, roll out, compare and ablate the mare model.",
-    )
-    parser.add_argument("--data", default=None, metavar="FILE.csv",
-                        help="long CSV instance,frame,id,role,x,y[,fps] in body lengths "
-                             "(default: the synthetic harem)")
-    parser.add_argument("--out", default="results/harem", metavar="DIR",
-                        help="directory for figures and tables (default: results/harem)")
-    parser.add_argument("--width", type=float, default=1.0, metavar="BL",
-                        help="soft zone-edge width; 0 for the thesis's hard edges (default 1)")
-    parser.add_argument("--lowpass", type=float, default=None, metavar="HZ",
-                        help="Butterworth low-pass the data first (off by default)")
-    parser.add_argument("--fps", type=float, default=None, help="frame rate of a CSV without fps")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic harem (0)")
-    parser.add_argument("--quick", action="store_true",
-                        help="a small synthetic harem of three short instances")
-    parser.add_argument("--instance-variation", type=float, default=0.0, metavar="SD",
-                        help="synthetic harem: spread of the coefficients between instances")
-    parser.add_argument("--linkage", default="average",
-                        choices=("single", "complete", "average", "weighted", "ward"),
-                        help="linkage of the hierarchical clustering (default average)")
-    parser.add_argument("--no-one-mode", action="store_true",
-                        help="skip the rollouts of each mare alone")
-    parser.add_argument("--quiet", action="store_true", help="do not print progress")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on refused input)."""
-    args = build_parser().parse_args(argv)
-    config = HaremConfig(
-        data=args.data,
-        out=args.out,
-        width=args.width,
-        lowpass=args.lowpass,
-        fps=args.fps,
-        seed=args.seed,
-        quick=args.quick,
-        instance_variation=args.instance_variation,
-        linkage=args.linkage,
-        one_mode=not args.no_one_mode,
-        verbose=not args.quiet,
-    )
-    try:
-        result = run(config)
-    except (ValueError, FileNotFoundError, KeyError) as exc:
-        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"studies.harem: error: {message}", file=sys.stderr)
-        return 2
-    print(headline(result.summary))
-    return 0
-
-
-def headline(summary: dict[str, Any]) -> str:
-    """The main numbers beside the thesis's, a few lines of text."""
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The combined report's rows: the rollout RMSEs and the directional error beside the thesis's."""
     t = summary["thesis"]
-    lines = [
-        f"RMSE specific {summary['rmse_specific_mean']:.2f} ± {summary['rmse_specific_sd']:.2f} BL "
-        f"(thesis {t['rmse_specific_mean']:.2f} ± {t['rmse_specific_sd']:.2f})",
-        f"RMSE shared   {summary['rmse_shared_mean']:.2f} ± {summary['rmse_shared_sd']:.2f} BL "
-        f"(thesis {t['rmse_shared_mean']:.2f} ± {t['rmse_shared_sd']:.2f})",
-        f"RMSE without attraction {summary['rmse_without_attraction_mean']:.2f} ± "
-        f"{summary['rmse_without_attraction_sd']:.2f} BL (thesis "
-        f"{t['rmse_without_attraction_mean']:.2f} ± {t['rmse_without_attraction_sd']:.2f})",
-        f"directional error {summary['directional_error_mean']:.3f} (shared rollout; thesis "
-        f"{t['directional_error_mean']}), one-step {summary['directional_error_one_step_shared_mean']:.4f}",
+
+    def pm(prefix: str, source: dict[str, Any]) -> str:
+        return f"{fmt(source[prefix + '_mean'], 2)} ± {fmt(source[prefix + '_sd'], 2)}"
+
+    return [
+        ("rollout RMSE, specific coefficients (BL)", pm("rmse_specific", t), pm("rmse_specific", summary)),
+        ("rollout RMSE, shared coefficients (BL)", pm("rmse_shared", t), pm("rmse_shared", summary)),
+        ("shared, without attraction (BL)", pm("rmse_without_attraction", t),
+         pm("rmse_without_attraction", summary)),
+        ("directional error, shared rollout", fmt(t["directional_error_mean"], 3),
+         fmt(summary["directional_error_mean"], 3)),
     ]
-    if "recovery_within_tolerance" in summary:
-        lines.append(
-            f"recovery: max relative error {summary['recovery_max_relative_error']:.1%}, max "
-            f"absolute error on zero terms {summary['recovery_max_abs_error_zero_terms']:.4f}, "
-            f"all within tolerance: {summary['recovery_within_tolerance']}"
-        )
-    return "\n".join(lines)
+
+
+#: the study's definition: its command line and ``python -m studies reproduce`` entry
+STUDY = StudyDefinition(
+    HaremConfig, run, headline_rows,
+    description="Chapter 4 of the thesis: fit, roll out, compare and ablate the mare model.",
+    refused=(ValueError, FileNotFoundError, KeyError),
+    finish=lambda result: print("\n".join(f"{q}: {ours} (thesis {thesis})"
+                                           for q, thesis, ours in headline_rows(result.summary))),
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
 
 
 __all__ = [
+    "LINKAGES",
+    "STUDY",
     "THESIS",
     "Evaluation",
     "HaremConfig",
     "HaremResult",
-    "build_parser",
-    "determined_fits",
+    "VectorAnalysis",
+    "ablation_table",
+    "analyse_vectors",
     "evaluate",
-    "headline",
+    "headline_rows",
     "load_data",
     "main",
-    "per_instance",
     "recovery_table",
     "report",
     "reproduce",
     "run",
+    "typical_instance",
     "wide_coefficients",
 ]
 

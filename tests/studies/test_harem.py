@@ -10,7 +10,7 @@ from forcefit.model import ForceModel
 from forcefit.synthetic import harem as synthetic_harem
 from studies import harem as study
 from studies._common import split_run_facts
-from studies.harem import HaremConfig, evaluate, main, per_instance, recovery_table, run
+from studies.harem import HaremConfig, evaluate, headline_rows, main, recovery_table, run
 
 FIGURES = [
     "fig4_4_rmse_specific",
@@ -162,10 +162,7 @@ def test_an_ablated_model_rolls_in_the_full_library_with_a_zero_coefficient(smal
     np.testing.assert_allclose(
         together["reduced"].errors["rmse"], alone["reduced"].errors["rmse"], rtol=1e-6, atol=1e-9
     )
-    table = per_instance(reduced, keys[:1], terms=truth.library.names)
-    assert table.set_index("term").loc["attraction", "value"] == 0.0
-    with pytest.raises(ValueError, match=r"every term of the model; \['inertia', 'repulsion'"):
-        per_instance(full, keys[:1], terms=["herder_repulsion"])
+    assert set(map(tuple, together["reduced"].errors[["instance", "individual"]].to_numpy())) <= set(keys)
 
 
 def test_evaluate_refuses_models_of_different_libraries(small_data):
@@ -185,8 +182,8 @@ def test_the_study_runs_on_a_csv(tmp_path, small_data, capsys):
     data.to_csv(csv)
     out = tmp_path / "out"
     assert main(["--data", str(csv), "--out", str(out), "--quiet", "--no-one-mode"]) == 0
-    printed = capsys.readouterr().out
-    assert "RMSE specific" in printed and "thesis 0.90" in printed
+    printed = capsys.readouterr().out  # the headline rows
+    assert "rollout RMSE, specific coefficients (BL): " in printed and "(thesis 0.90 ± 0.81)" in printed
     summary = json.loads((out / "summary.json").read_text())
     for key in REQUIRED:
         assert key in summary
@@ -250,5 +247,20 @@ def test_refusals_of_other_bad_input(tmp_path, capsys):
     assert err.startswith("studies.harem: error: ") and "two.csv': instance 'a' has more than one herder" in err
     assert main(["--data", str(path), "--quick", "--quiet"]) == 2
     assert "quick selects the small synthetic harem" in capsys.readouterr().err
-    assert main(["--width", "-1", "--quiet"]) == 2
-    assert "width must be a non-negative number of BL, got -1.0" in capsys.readouterr().err
+    assert main(["--width", "-1", "--quiet"]) == 2  # the shared checker's words
+    assert "width must be a non-negative number, got -1.0" in capsys.readouterr().err
+
+
+def test_the_record_and_the_headline_rows(quick):
+    # data and fps are recorded at their defaults too, as before the study contract
+    record = HaremConfig().record()
+    assert record["data"] is None and record["fps"] is None
+    assert quick.summary["config"]["quick"] is True and quick.summary["config"]["instance_variation"] == 0.3
+    rows = headline_rows(quick.summary)
+    assert [row[0] for row in rows] == [
+        "rollout RMSE, specific coefficients (BL)", "rollout RMSE, shared coefficients (BL)",
+        "shared, without attraction (BL)", "directional error, shared rollout",
+    ]
+    assert rows[0][1] == "0.90 ± 0.81"
+    assert rows[0][2] == f"{quick.summary['rmse_specific_mean']:.2f} ± {quick.summary['rmse_specific_sd']:.2f}"
+    assert study.STUDY.headline_rows is headline_rows and study.reproduce == study.STUDY.reproduce
