@@ -2,7 +2,8 @@
 
 ::
 
-    python -m studies.ablation [--out DIR] [--quick] [--n-jobs N] [--seed N] [--no-sheep]
+    python -m studies.ablation [--out DIR] [--quick] [--data FILE.csv [--fps FPS]] [--n-jobs N]
+                               [--seed N] [--n-boot N] [--no-harem] [--no-sheep] [--fresh]
 
 The thesis ablated one term by eye (the mares' medium-range attraction, section 4.5: the
 shared-coefficient RMSE stayed at 1.68 BL without it). This study refits the model without each
@@ -20,35 +21,61 @@ Sheep (``dogsim.datasets.herding_trajectories``; skipped with a message when not
     held-out metric is the one-step directional error. Inertia is the reference term (its
     coefficient is 1), so the three other terms are ablated.
 
+Your data: ``--data FILE.csv`` (a long CSV, :func:`forcefit.data.read_csv`; ``--fps`` for one
+without an fps column) replaces the built-in data of every part that runs, its instances the
+folds, as in :mod:`studies.model_selection`: ``--no-sheep`` ablates the harem model on it (a
+herder and followers in body lengths), ``--no-harem`` Strömbom's sheep model (the simulator's
+radii in m). The generating coefficients are then unknown, so no coverage of the truth is
+reported; ``--quick`` only takes fewer resamples.
+
 Bootstrap intervals over instances measure how much the coefficients vary between herding
-instances. They do not contain the bias of the fit itself: on the synthetic harem, measurement
-noise smoothed by the Butterworth filter biases some coefficients by more than that variation
-(errors in the variables), so the intervals miss some true values; the coverage is reported.
+instances, not the bias of the fit itself (see the study page, ``docs/studies/ablation.md``).
 
 Files in ``--out`` (default ``results/ablation``): ``harem_ablation.csv``,
 ``harem_ablation_folds.csv``, ``harem_coefficients.csv``, ``sheep_ablation.csv``,
 ``sheep_ablation_folds.csv``, ``sheep_coefficients.csv``, the figures ``harem_ablation.png``,
 ``harem_coefficients.png``, ``sheep_ablation.png``, ``sheep_coefficients.png``,
-``summary.json`` and ``report.md``. Finished steps are cached in ``DIR/cache``; ``--fresh`` ignores the cache.
+``summary.json``, ``run.json`` and ``report.md``. Finished steps are cached in ``DIR/cache``
+(keyed by the settings and the data file's content); ``--fresh`` ignores the cache.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
-import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from forcefit.data import TrajectorySet
+from forcefit.model import ForceModel
 from forcefit.selection import METRICS, ablation, bootstrap_coefficients
-from studies._common import Cache, Progress, fmt, json_ready, records, write_summary
+from studies._common import (
+    Cache,
+    Check,
+    Progress,
+    Result,
+    StudyConfig,
+    StudyDefinition,
+    data_setting,
+    file_digest,
+    fmt,
+    fps_setting,
+    is_number,
+    json_ready,
+    non_negative_int,
+    optional,
+    positive_int,
+    read_data_csv,
+    records,
+    setting,
+    start,
+    write_summary,
+)
 from studies.model_selection import (
     harem_model,
     harem_setup,
@@ -76,79 +103,80 @@ METRIC_LABELS = {
     "step_directional_error": "held-out one-step directional error",
 }
 
+#: bootstrap resamples of the folds and refits of the coefficients: (default, quick)
+N_BOOT = (2000, 500)
+N_BOOT_COEFFICIENTS = (200, 100)
+
 
 @dataclass(frozen=True)
-class Config:
-    """Settings of the ablation study.
+class Config(StudyConfig):
+    """Settings of the ablation study (each field's help is its option's in ``--help``).
 
     Parameters
     ----------
-    out : str or Path, default "results/ablation"
     quick : bool, default False
         Four 8 s harem instances, four short sheep episodes, fewer resamples.
+    data : str or Path, optional
+        A long CSV (``instance,frame,id,role,x,y[,fps]``) that replaces the built-in data of
+        every part that runs (``harem=False`` or ``sheep=False`` to ablate one model only).
+    fps : float, optional
+        Frame rate of a ``data`` CSV without an ``fps`` column.
     seed : int, default 0
         Seed of the bootstrap resamples, of the quick harem and of the sheep episodes.
-    n_jobs : int, default 1
-        joblib workers (the numbers do not depend on it).
     harem, sheep : bool, default True
+        Which parts to run.
     n_boot : int, optional
         Bootstrap resamples of the folds for the ablation intervals; default 2000 (quick 500).
     n_boot_coefficients : int, optional
         Bootstrap refits of the coefficients; default 200 (quick 100).
     confidence : float, default 0.95
+        Level of the percentile intervals.
     cache : bool, default True
-    verbose : bool, default True
+        Reuse finished steps from ``out/cache``.
+    out, n_jobs, verbose
+        As in :class:`~studies._common.StudyConfig`; the ``n_jobs`` workers run the refits.
     """
 
-    out: str | Path = "results/ablation"
-    quick: bool = False
-    seed: int = 0
-    n_jobs: int = 1
-    harem: bool = True
-    sheep: bool = True
-    n_boot: int | None = None
-    n_boot_coefficients: int | None = None
-    confidence: float = 0.95
-    cache: bool = True
-    verbose: bool = True
+    study: ClassVar[str] = NAME
 
-    def validate(self) -> None:
-        """Raise ValueError naming the setting that is out of range."""
-        if isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, int) or self.n_jobs == 0:
-            raise ValueError(f"n_jobs must be a non-zero integer, got {self.n_jobs!r}")
-        for name in ("n_boot", "n_boot_coefficients"):
-            value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if not (isinstance(self.confidence, float | int) and 0 < self.confidence < 1):
-            raise ValueError(f"confidence must be in (0, 1), got {self.confidence!r}")
+    quick: bool = setting(False, quick=True, help="small data, fewer resamples")
+    data: str | Path | None = data_setting(
+        "whose instances replace the built-in data of every part that runs (--no-sheep: ablate the harem "
+        "model only)", "the built-in data",
+    )
+    fps: float | None = fps_setting()
+    seed: int = setting(0, check=non_negative_int, help="seed of the resamples and the data")
+    harem: bool = setting(True, help="skip the harem part")
+    sheep: bool = setting(True, help="skip the sheep part")
+    n_boot: int | None = setting(None, check=optional(positive_int),
+                                 help=f"bootstrap resamples of the folds (default {N_BOOT[0]}; quick {N_BOOT[1]})")
+    n_boot_coefficients: int | None = setting(
+        None, check=optional(positive_int),
+        help=f"bootstrap refits of the coefficients (default {N_BOOT_COEFFICIENTS[0]}; quick {N_BOOT_COEFFICIENTS[1]})",
+    )
+    confidence: float = setting(0.95, check=Check("a number in (0, 1)", lambda v: is_number(v) and 0 < v < 1),
+                                help="level of the bootstrap intervals")
+    cache: bool = setting(True, option="--fresh", help="ignore the cache of finished steps")
 
     @property
     def boot(self) -> int:
-        return self.n_boot if self.n_boot is not None else (500 if self.quick else 2000)
+        """The resamples of the folds run: ``n_boot``, or the default of the mode."""
+        return self.n_boot if self.n_boot is not None else N_BOOT[self.quick]
 
     @property
     def boot_coefficients(self) -> int:
+        """The refits of the coefficients run: ``n_boot_coefficients``, or the default of the mode."""
         if self.n_boot_coefficients is not None:
             return self.n_boot_coefficients
-        return 100 if self.quick else 200
+        return N_BOOT_COEFFICIENTS[self.quick]
 
     def cache_settings(self, part: str) -> dict[str, Any]:
-        settings = {k: v for k, v in asdict(self).items() if k not in ("out", "n_jobs", "cache", "verbose")}
+        """What the cached steps of ``part`` depend on (the data file's content too)."""
+        settings = {k: v for k, v in self.record().items() if k not in ("out", "n_jobs", "cache", "verbose")}
+        if self.data is not None:
+            settings["data_sha1"] = file_digest(self.data)
         settings.update(part=part, n_boot=self.boot, n_boot_coefficients=self.boot_coefficients)
         return settings
-
-
-@dataclass
-class Result:
-    """What :func:`run` produced: every table and figure, the summary, the wall time."""
-
-    config: Config
-    out: Path
-    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
-    figures: dict[str, Path] = field(default_factory=dict)
-    summary: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0
 
 
 # -- figures ------------------------------------------------------------------------------------
@@ -202,71 +230,98 @@ def coefficients_figure(table: pd.DataFrame, title: str, truth_column: str | Non
     return fig
 
 
-def _largest(table: pd.DataFrame) -> dict[str, str]:
-    return {
-        metric: str(rows.loc[rows["degradation"].idxmax(), "term"])
-        for metric, rows in table.groupby("metric", sort=False)
-    }
-
-
-def _needed(table: pd.DataFrame) -> dict[str, list[str]]:
-    return {
-        metric: rows.loc[rows["degrades"], "term"].tolist()
-        for metric, rows in table.groupby("metric", sort=False)
-    }
-
-
 # -- the study ----------------------------------------------------------------------------------
-def _harem_part(config: Config, cache: Cache, progress: Progress, result: Result) -> dict[str, Any]:
-    out = result.out
-    with progress.step("harem: data"):
-        data, truth, description = harem_setup(config.quick, config.seed)
-        library = truth.library
-        model = harem_model(library)
-    progress.say(f"{description}; ablating {len(library)} terms, leave one instance out")
-    with progress.step(f"harem: ablation ({len(library) + 1} models, {config.boot} resamples)"):
+def _ablate(
+    part: str, model: ForceModel, data: TrajectorySet, config: Config, cache: Cache, progress: Progress,
+    result: Result,
+) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, Any]]:
+    """Every term of ``model`` ablated on ``data`` and its coefficients bootstrapped, cached.
+
+    Returns the ablation table, the coefficient intervals and the part's common summary keys;
+    ``<part>_ablation`` and ``<part>_ablation_folds`` are added to the result's tables.
+    """
+    n_models = len([t for t in model.library.names if t != model.reference]) + 1
+    with progress.step(f"{part}: ablation ({n_models} models, {config.boot} resamples)"):
         table, folds = cache.get(
-            "harem_ablation",
+            f"{part}_ablation",
             lambda: ablation(
                 model, data, n_boot=config.boot, confidence=config.confidence,
                 seed=config.seed, return_folds=True, n_jobs=config.n_jobs,
             ),
         )
-    result.tables["harem_ablation"] = table
-    result.tables["harem_ablation_folds"] = folds
-    result.figures["harem_ablation"] = save_figure(
-        ablation_figure(table, f"Harem: each term ablated ({description})"), out / "harem_ablation.png"
-    )
-    with progress.step(f"harem: bootstrap of the coefficients ({config.boot_coefficients} refits)"):
+    result.tables[f"{part}_ablation"] = table
+    result.tables[f"{part}_ablation_folds"] = folds
+    with progress.step(f"{part}: bootstrap of the coefficients ({config.boot_coefficients} refits)"):
         coefficients = cache.get(
-            "harem_coefficients",
+            f"{part}_coefficients",
             lambda: bootstrap_coefficients(
                 model, data, n_boot=config.boot_coefficients, confidence=config.confidence,
                 seed=config.seed, n_jobs=config.n_jobs,
             ),
         )
-    true_values = truth.shared.rename(columns={"value": "true"})[["individual", "term", "true"]]
-    coefficients = coefficients.merge(true_values, on=["individual", "term"], how="left")
-    coefficients["covered"] = (coefficients["low"] <= coefficients["true"]) & (
-        coefficients["true"] <= coefficients["high"]
+    metrics = dict.fromkeys(table["metric"])
+    summary = {
+        "interval": f"{config.confidence:.0%} percentile bootstrap over folds ({config.boot} resamples)",
+        "full_model": {m: float(table.loc[table["metric"] == m, "full"].iloc[0]) for m in metrics},
+        "largest_degradation": {
+            metric: str(rows.loc[rows["degradation"].idxmax(), "term"])
+            for metric, rows in table.groupby("metric", sort=False)
+        },
+        "needed_terms": {
+            metric: rows.loc[rows["degrades"], "term"].tolist() for metric, rows in table.groupby("metric", sort=False)
+        },
+        "ablation": records(table),
+    }
+    return table, coefficients, summary
+
+
+def _covered(coefficients: pd.DataFrame) -> pd.Series:
+    return (coefficients["low"] <= coefficients["true"]) & (coefficients["true"] <= coefficients["high"])
+
+
+def _harem_part(
+    config: Config, user: TrajectorySet | None, cache: Cache, progress: Progress, result: Result
+) -> dict[str, Any]:
+    with progress.step("harem: data"):
+        if user is None:
+            data, truth, description = harem_setup(config.quick, config.seed)
+            model = harem_model(truth.library)
+        else:
+            data, truth, description = user, None, _described(config, user)
+            model = harem_model()
+    progress.say(f"{description}; ablating {len(model.library)} terms, leave one instance out")
+    table, coefficients, common = _ablate("harem", model, data, config, cache, progress, result)
+    result.figures["harem_ablation"] = save_figure(
+        ablation_figure(table, f"Harem: each term ablated ({description})"), result.out / "harem_ablation.png"
+    )
+    intervals: dict[str, Any] = {"n_boot": config.boot_coefficients}
+    if truth is not None:
+        true_values = truth.shared.rename(columns={"value": "true"})[["individual", "term", "true"]]
+        coefficients = coefficients.merge(true_values, on=["individual", "term"], how="left")
+        coefficients["covered"] = _covered(coefficients)
+        nonzero = coefficients["true"] > 0
+        relative = (coefficients["estimate"] - coefficients["true"]).abs() / coefficients["true"]
+        intervals.update(
+            coverage_all=float(coefficients["covered"].mean()),
+            coverage_nonzero_truth=float(coefficients.loc[nonzero, "covered"].mean()),
+            median_relative_error_nonzero=float(relative[nonzero].median()),
+        )
+    intervals["note"] = (
+        "intervals cover the variation between instances, not the bias of the fit from "
+        "smoothed measurement noise (errors in the variables)"
     )
     result.tables["harem_coefficients"] = coefficients
     result.figures["harem_coefficients"] = save_figure(
         coefficients_figure(coefficients, "Harem: shared coefficients, bootstrap over instances"),
-        out / "harem_coefficients.png",
+        result.out / "harem_coefficients.png",
     )
     rmse = table[table["metric"] == "rmse"].set_index("term")
     attraction = rmse.loc["attraction"] if "attraction" in rmse.index else None
-    nonzero = coefficients["true"] > 0
     return {
         "data": description,
         "model": "six-term library, shared coefficients (one vector per mare), NNLS",
         "folds": "leave one instance out",
-        "interval": f"{config.confidence:.0%} percentile bootstrap over folds ({config.boot} resamples)",
-        "full_model": {m: float(table.loc[table["metric"] == m, "full"].iloc[0]) for m in dict.fromkeys(table["metric"])},
-        "largest_degradation": _largest(table),
-        "needed_terms": _needed(table),
-        "ablation": records(table),
+        **common,
         "attraction": None if attraction is None else {
             "rmse_full_bl": float(attraction["full"]),
             "rmse_without_bl": float(attraction["ablated"]),
@@ -274,57 +329,28 @@ def _harem_part(config: Config, cache: Cache, progress: Progress, result: Result
             "interval_bl": [float(attraction["low"]), float(attraction["high"])],
             "thesis": THESIS,
         },
-        "coefficients": {
-            "n_boot": config.boot_coefficients,
-            "coverage_all": float(coefficients["covered"].mean()),
-            "coverage_nonzero_truth": float(coefficients.loc[nonzero, "covered"].mean()),
-            "median_relative_error_nonzero": float(
-                ((coefficients["estimate"] - coefficients["true"]).abs() / coefficients["true"])[nonzero].median()
-            ),
-            "note": (
-                "intervals cover the variation between instances, not the bias of the fit from "
-                "smoothed measurement noise (errors in the variables)"
-            ),
-        },
+        "coefficients": intervals,
     }
 
 
-def _sheep_part(config: Config, cache: Cache, progress: Progress, result: Result) -> dict[str, Any]:
-    out = result.out
+def _sheep_part(
+    config: Config, user: TrajectorySet | None, cache: Cache, progress: Progress, result: Result
+) -> dict[str, Any]:
     with progress.step("sheep: data"):
-        data, description = sheep_setup(config.quick, config.seed)
+        data, description = sheep_setup(config.quick, config.seed) if user is None else (user, _described(config, user))
     if data is None:
         progress.say(f"sheep {description}")
         return {"skipped": description}
     model = sheep_model()
     progress.say(f"{description}; ablating 3 terms (inertia is the reference), leave one episode out")
-    with progress.step(f"sheep: ablation (4 models, {config.boot} resamples)"):
-        table, folds = cache.get(
-            "sheep_ablation",
-            lambda: ablation(
-                model, data, n_boot=config.boot, confidence=config.confidence,
-                seed=config.seed, return_folds=True, n_jobs=config.n_jobs,
-            ),
-        )
-    result.tables["sheep_ablation"] = table
-    result.tables["sheep_ablation_folds"] = folds
+    table, coefficients, common = _ablate("sheep", model, data, config, cache, progress, result)
     result.figures["sheep_ablation"] = save_figure(
-        ablation_figure(table, f"Sheep: each term ablated ({len(data)} episodes)"), out / "sheep_ablation.png"
+        ablation_figure(table, f"Sheep: each term ablated ({len(data)} episodes)"), result.out / "sheep_ablation.png"
     )
-    with progress.step(f"sheep: bootstrap of the coefficients ({config.boot_coefficients} refits)"):
-        coefficients = cache.get(
-            "sheep_coefficients",
-            lambda: bootstrap_coefficients(
-                model, data, n_boot=config.boot_coefficients, confidence=config.confidence,
-                seed=config.seed, n_jobs=config.n_jobs,
-            ),
-        )
-    truth = strombom_truth()
+    truth = strombom_truth() if user is None else None
     if truth is not None:
         coefficients["true"] = [truth.get(t, 1.0 if t == "inertia" else np.nan) for t in coefficients["term"]]
-        coefficients["covered"] = (coefficients["low"] <= coefficients["true"]) & (
-            coefficients["true"] <= coefficients["high"]
-        )
+        coefficients["covered"] = _covered(coefficients)
     result.tables["sheep_coefficients"] = coefficients
     result.figures["sheep_coefficients"] = save_figure(
         coefficients_figure(
@@ -332,34 +358,37 @@ def _sheep_part(config: Config, cache: Cache, progress: Progress, result: Result
             "Sheep: pooled coefficients relative to inertia, bootstrap over episodes",
             "true" if truth is not None else None,
         ),
-        out / "sheep_coefficients.png",
+        result.out / "sheep_coefficients.png",
     )
     return {
         "data": description,
         "model": "Strömbom's four terms, pooled, target 'heading' (coefficients relative to inertia)",
         "folds": "leave one episode out",
-        "interval": f"{config.confidence:.0%} percentile bootstrap over folds ({config.boot} resamples)",
-        "full_model": {m: float(table.loc[table["metric"] == m, "full"].iloc[0]) for m in dict.fromkeys(table["metric"])},
-        "largest_degradation": _largest(table),
-        "needed_terms": _needed(table),
-        "ablation": records(table),
+        **common,
         "coefficients": records(coefficients),
         "strombom_truth_relative_to_inertia": truth,
     }
 
 
+def _described(config: Config, data: TrajectorySet) -> str:
+    return f"{Path(config.data).name} (SHA-1 {file_digest(config.data)[:12]}): {len(data)} instances"
+
+
 def run(config: Config | None = None) -> Result:
-    """Run the study, write every table, figure and ``summary.json`` to ``config.out``."""
-    config = Config() if config is None else config
-    config.validate()
-    start = time.perf_counter()
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
+    """Run the study, write every table, figure and ``summary.json`` to ``config.out``.
+
+    Returns
+    -------
+    Result
+        Tables ``harem_ablation``, ``harem_ablation_folds``, ``harem_coefficients`` and their
+        ``sheep_`` counterparts (of the parts run), and their figures.
+    """
+    config, out, clock = start(Config, config)
     progress = Progress(NAME, config.verbose)
     result = Result(config=config, out=out)
     summary: dict[str, Any] = {
         "study": NAME,
-        "config": json_ready({k: v for k, v in asdict(config).items() if k != "verbose"}),
+        "config": config.record(),
         "definitions": {
             "change": "ablated - full, mean over held-out folds (paired)",
             "degradation": "the change oriented so that positive means worse without the term (-change for r2)",
@@ -368,14 +397,14 @@ def run(config: Config | None = None) -> Result:
         },
         "thesis": THESIS,
     }
+    user = read_data_csv(config.data, config.fps) if config.data is not None else None
     cache_dir = out / "cache" if config.cache else None
-    if config.harem:
-        summary["harem"] = _harem_part(config, Cache(cache_dir, config.cache_settings("harem")), progress, result)
-    if config.sheep:
-        summary["sheep"] = _sheep_part(config, Cache(cache_dir, config.cache_settings("sheep")), progress, result)
+    for part, runs, study in (("harem", config.harem, _harem_part), ("sheep", config.sheep, _sheep_part)):
+        if runs:
+            summary[part] = study(config, user, Cache(cache_dir, config.cache_settings(part)), progress, result)
     for name, table in result.tables.items():
         table.to_csv(out / f"{name}.csv", index=False)
-    result.seconds = time.perf_counter() - start
+    result.seconds = clock()
     summary["timings_s"] = progress.timings
     summary["seconds"] = round(result.seconds, 2)
     summary["files"] = sorted([f"{n}.csv" for n in result.tables] + [p.name for p in result.figures.values()])
@@ -419,12 +448,14 @@ def report(summary: dict[str, Any]) -> str:
                 "(in-sample, on its own data).",
             ]
         c = harem["coefficients"]
+        coverage = (
+            f"cover {c['coverage_all']:.0%} of the true values ({c['coverage_nonzero_truth']:.0%} of the "
+            f"non-zero ones); median relative error of the estimates {c['median_relative_error_nonzero']:.1%}"
+            if "coverage_all" in c else "are in harem_coefficients.csv (no truth to cover for these data)"
+        )
         lines += [
             "",
-            f"Coefficient intervals ({c['n_boot']} bootstrap refits over instances) cover "
-            f"{c['coverage_all']:.0%} of the true values ({c['coverage_nonzero_truth']:.0%} of the "
-            f"non-zero ones); median relative error of the estimates {c['median_relative_error_nonzero']:.1%}. "
-            f"Note: {c['note']}.",
+            f"Coefficient intervals ({c['n_boot']} bootstrap refits over instances) {coverage}. Note: {c['note']}.",
             "",
             "![harem ablation](harem_ablation.png)",
             "",
@@ -448,56 +479,35 @@ def report(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> Result:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "ablation"``."""
-    return run(Config(out=Path(out) / NAME, quick=quick, n_jobs=n_jobs, verbose=verbose))
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The combined report's row: the harem terms that held-out rollouts need."""
+    needed = summary["harem"]["needed_terms"]["rmse"]
+    return [("harem terms needed (held-out RMSE)", "attraction removable (§4.5)", ", ".join(needed))]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m studies.ablation",
-        description="Ablate every term of the harem and sheep models, with bootstrap intervals.",
-    )
-    parser.add_argument("--out", default="results/ablation", metavar="DIR",
-                        help="directory for tables, figures and summary.json (default results/ablation)")
-    parser.add_argument("--quick", action="store_true", help="small data, fewer resamples")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the resamples and the data (0)")
-    parser.add_argument("--n-jobs", type=int, default=1, help="joblib workers (default 1)")
-    parser.add_argument("--n-boot", type=int, default=None, help="bootstrap resamples of the folds (2000)")
-    parser.add_argument("--no-harem", action="store_true", help="skip the harem part")
-    parser.add_argument("--no-sheep", action="store_true", help="skip the sheep part")
-    parser.add_argument("--fresh", action="store_true", help="ignore the cache of finished steps")
-    parser.add_argument("--quiet", action="store_true", help="do not print progress")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on refused settings)."""
-    args = build_parser().parse_args(argv)
-    config = Config(
-        out=args.out, quick=args.quick, seed=args.seed, n_jobs=args.n_jobs, n_boot=args.n_boot,
-        harem=not args.no_harem, sheep=not args.no_sheep, cache=not args.fresh,
-        verbose=not args.quiet,
-    )
-    try:
-        run(config)
-    except ValueError as exc:
-        print(f"\nstudies.ablation: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+#: the study's definition: its command line and ``python -m studies reproduce`` entry
+STUDY = StudyDefinition(
+    Config, run, headline_rows,
+    description="Ablate every term of the harem and sheep models, with bootstrap intervals.",
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
 
 
 __all__ = [
+    "N_BOOT",
+    "N_BOOT_COEFFICIENTS",
+    "STUDY",
     "THESIS",
     "Config",
-    "Result",
     "ablation_figure",
     "coefficients_figure",
+    "headline_rows",
     "main",
     "report",
     "reproduce",
     "run",
 ]
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
