@@ -62,6 +62,7 @@ from forcefit.model import ALL, ForceModel
 from forcefit.nonlinear.radii import CONVERGED
 from forcefit.nonlinear.symbolic import StateGeometry, probe
 from forcefit.regressors import SolverError
+from forcefit.validation import integer, non_negative_number, one_of, positive_int
 
 Hessian = Literal["gauss-newton", "exact", "limited-memory"]
 
@@ -638,14 +639,14 @@ def _check_model(model: Any, what: str) -> ForceModel:
     return model
 
 
+#: a matching window's length or step
+_frames = integer(1, kind="a positive integer (frames)")
+
+
 def _check_horizon(horizon: Any, stride: Any) -> tuple[int, int]:
-    if not isinstance(horizon, int | np.integer) or isinstance(horizon, bool) or horizon < 1:
-        raise ValueError(f"horizon must be a positive integer (frames), got {horizon!r}")
-    if stride is None:
-        stride = horizon
-    if not isinstance(stride, int | np.integer) or isinstance(stride, bool) or stride < 1:
-        raise ValueError(f"stride must be a positive integer (frames), got {stride!r}")
-    return int(horizon), int(stride)
+    """A matching window's length and step in frames (the step defaults to the length)."""
+    horizon = _frames(horizon, "horizon")
+    return horizon, horizon if stride is None else _frames(stride, "stride")
 
 
 def match_trajectories(
@@ -731,18 +732,11 @@ def match_trajectories(
     """
     model = _check_model(model, "match_trajectories")
     horizon, stride = _check_horizon(horizon, stride)
-    if hessian not in ("gauss-newton", "exact", "limited-memory"):
-        raise ValueError(
-            f"hessian must be 'gauss-newton', 'exact' or 'limited-memory', got {hessian!r}"
-        )
-    if neighbours not in ("simulated", "data"):
-        raise ValueError(f"neighbours must be 'simulated' or 'data', got {neighbours!r}")
-    if not (isinstance(ridge, int | float) and not isinstance(ridge, bool) and ridge >= 0
-            and math.isfinite(ridge)):
-        raise ValueError(f"ridge must be a non-negative number, got {ridge!r}")
-    for name, value in (("passes", passes), ("max_iter", max_iter)):
-        if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    one_of(("gauss-newton", "exact", "limited-memory"))(hessian, "hessian")
+    one_of(("simulated", "data"))(neighbours, "neighbours")
+    non_negative_number(ridge, "ridge")
+    positive_int(passes, "passes")
+    positive_int(max_iter, "max_iter")
     data = as_trajectory_set(data)
     library = model.library_
     _check_rollout_library(library, "match_trajectories")

@@ -69,6 +69,14 @@ from forcefit.nonlinear.symbolic import (
     library_radii_spec,
 )
 from forcefit.regressors import NonNegativeLeastSquares, SolverError, solve_many
+from forcefit.validation import (
+    integer,
+    is_integer,
+    non_negative_number,
+    positive_int,
+    positive_number,
+    random_generator,
+)
 
 Grouping = Literal["specific", "shared", "pooled"]
 
@@ -737,28 +745,21 @@ def fit_radii(
     library = harem(width=1.0) if library is None else library
     if not isinstance(library, ForceLibrary):
         raise TypeError(f"library must be a ForceLibrary, got {type(library).__name__}")
-    if not isinstance(max_iter, int | np.integer) or max_iter < 1:
-        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
-    if not (isinstance(tol, int | float) and tol > 0):
-        raise ValueError(f"tol must be a positive number, got {tol!r}")
+    positive_int(max_iter, "max_iter")
+    positive_number(tol, "tol")
     problem = _VelocityProblem(data, library, grouping, min_speed, min_displacement)
     if margin is None:
         margin = problem.default_margin()
-    margin = float(margin)
-    if not (margin >= 0 and math.isfinite(margin)):
-        raise ValueError(f"margin must be a non-negative number, got {margin!r}")
+    margin = non_negative_number(margin, "margin")
     box = _check_bounds(problem, bounds, margin)
-    if not isinstance(scan, int | np.integer) or isinstance(scan, bool) or scan < 0:
-        raise ValueError(f"scan must be a non-negative integer (sweeps), got {scan!r}")
+    integer(0, kind="a non-negative integer (sweeps)")(scan, "scan")
     if scan_step is None:
         scan_step = problem.default_scan_step(box)
-    scan_step = float(scan_step)
-    if not (scan_step > 0 and math.isfinite(scan_step)):
-        raise ValueError(f"scan_step must be a positive number, got {scan_step!r}")
-    if isinstance(starts, int | np.integer) and not isinstance(starts, bool):
+    scan_step = positive_number(scan_step, "scan_step")
+    if is_integer(starts):
         if starts < 1:
             raise ValueError(f"starts must be a positive integer or a list of radii, got {starts}")
-        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        rng = random_generator(seed)
         start_radii = _draw_starts(problem, box, margin, int(starts), rng)
     elif isinstance(starts, Sequence) and not isinstance(starts, str) and len(starts) > 0:
         start_radii = _explicit_starts(problem, starts, box, margin)

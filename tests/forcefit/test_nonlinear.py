@@ -184,6 +184,12 @@ def test_fit_radii_bad_input(noise_free):
         fit_radii(data, starts=[start])
     with pytest.raises(ValueError, match="starts must be a positive integer or a list of radii"):
         fit_radii(data, starts=0)
+    with pytest.raises(ValueError, match="max_iter must be a positive integer, got True"):
+        fit_radii(data, max_iter=True)
+    with pytest.raises(ValueError, match="tol must be a positive finite number, got inf"):
+        fit_radii(data, tol=float("inf"))
+    with pytest.raises(ValueError, match=r"scan must be a non-negative integer \(sweeps\), got -1"):
+        fit_radii(data, scan=-1)
 
 
 def test_a_numpy_only_term_keeps_its_radius_with_a_warning(noise_free):
@@ -329,13 +335,17 @@ def test_match_trajectories_bad_input(small_noisy):
     with pytest.raises(ValueError, match="match_trajectories needs smooth zone edges"):
         match_trajectories(data, hard)
     model = ForceModel(harem(width=1.0), grouping="shared").fit(data)
-    with pytest.raises(ValueError, match="horizon must be a positive integer"):
+    with pytest.raises(ValueError, match=r"horizon must be a positive integer \(frames\), got 0"):
         match_trajectories(data, model, horizon=0)
+    with pytest.raises(ValueError, match=r"stride must be a positive integer \(frames\), got 2.5"):
+        match_trajectories(data, model, stride=2.5)
+    with pytest.raises(ValueError, match="passes must be a positive integer, got True"):
+        match_trajectories(data, model, passes=True)
     with pytest.raises(ValueError, match="no window of horizon=500 frames fits"):
         match_trajectories(data, model, horizon=500)
-    with pytest.raises(ValueError, match="neighbours must be 'simulated' or 'data'"):
+    with pytest.raises(ValueError, match=r"neighbours must be one of \['simulated', 'data'\], got 'nearest'"):
         match_trajectories(data, model, neighbours="nearest")
-    with pytest.raises(ValueError, match="ridge must be a non-negative number"):
+    with pytest.raises(ValueError, match="ridge must be a non-negative finite number, got -1.0"):
         match_trajectories(data, model, ridge=-1.0)
     heading = ForceModel(harem(width=1.0), grouping="shared", target="heading").fit(data)
     with pytest.raises(ValueError, match="needs a model of the velocity target"):
