@@ -1,13 +1,12 @@
 """Checks shared by the containers and the readers of :mod:`forcefit.data`.
 
 Argument checks of the containers' fields (each error names the argument, what was expected and
-what came), the number check that :mod:`forcefit.preprocess` uses too, the name under which a
-reader's messages cite its source, and the parser of a column of text cells into floats.
+what came; numbers through :mod:`forcefit.validation`), the name under which a reader's messages
+cite its source, and the parser of a column of text cells into floats.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from collections import Counter
 from collections.abc import Iterable, Sequence
@@ -16,42 +15,23 @@ from typing import IO, Any
 import numpy as np
 
 from forcefit._typing import FloatArray
+from forcefit.validation import number, optional, positive_number
 
 #: what the readers and writers take: a path or an open text buffer
 PathOrBuffer = str | os.PathLike[str] | IO[str]
 
 
 def as_number(value: Any, what: str, expected: str = "a number") -> float:
-    """``float(value)``, or a ValueError ``"{what} must be {expected}, got {value!r}"``.
-
-    Booleans are refused although Python counts them as numbers. Finiteness and range are the
-    caller's to check (its message knows what the number is for).
-    """
-    if isinstance(value, bool):
-        raise ValueError(f"{what} must be {expected}, got {value!r}")
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be {expected}, got {value!r}") from None
-
-
-def check_fps(fps: Any, what: str = "fps") -> float:
-    """A frame rate: a positive finite number."""
-    value = as_number(fps, what, "a positive finite number")
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{what} must be a positive finite number, got {fps!r}")
-    return value
+    """``float(value)`` of a number (not a bool, not a string; NaN and inf pass), or a ValueError
+    ``"{what} must be {expected}, got {value!r}"``: :func:`forcefit.validation.number`, for
+    :mod:`forcefit.preprocess`, whose messages say what the number is for."""
+    return number(allow_inf=True, allow_nan=True, kind=expected)(value, what)
 
 
 def check_body_length(body_length: Any, units: str) -> float | None:
     """One body length in ``units``: None, or a positive finite number unless ``units == "BL"``."""
-    if body_length is None:
-        return None
-    expected = "a positive finite number or None"
-    value = as_number(body_length, "body_length", expected)
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"body_length must be {expected}, got {body_length!r}")
-    if units == "BL":
+    value = optional(positive_number)(body_length, "body_length")
+    if value is not None and units == "BL":
         raise ValueError(
             f"body_length must be None when units is 'BL' (positions are already in body "
             f"lengths), got {body_length!r}"

@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from forcefit.data._checks import check_fps, is_path, source_name
+from forcefit.data._checks import is_path, source_name
 from forcefit.data.trajectories import Trajectories, register_format_functions
+from forcefit.validation import positive_number
 
 __all__ = ["read_idtracker"]
 
@@ -134,7 +135,7 @@ def _from_dictionary(
             f"the idtracker.ai key 'trajectories' must have shape (n_frames, n_animals, 2), got "
             f"{positions.shape}"
         )
-    frame_rate = check_fps(
+    frame_rate = positive_number(
         fps if fps is not None else data["frames_per_second"],
         "fps" if fps is not None else "the idtracker.ai key 'frames_per_second'",
     )

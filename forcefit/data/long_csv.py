@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from forcefit._typing import IntArray
-from forcefit.data._checks import PathOrBuffer, check_fps, parse_numbers, source_name
+from forcefit.data._checks import PathOrBuffer, parse_numbers, source_name
 from forcefit.data.reading import missing_notes, warn_about_reading
 from forcefit.data.trajectories import (
     LONG_COLUMNS,
@@ -29,6 +29,7 @@ from forcefit.data.trajectories import (
     TrajectorySet,
     register_format_functions,
 )
+from forcefit.validation import positive_number
 
 __all__ = ["CSV_COLUMNS", "read_csv", "write_csv"]
 
@@ -275,8 +276,8 @@ def _instances(
         fps_values = parse_numbers(text["fps"], "'fps'", lines, blank_ok=False)
         per_fps = _constant_per_instance(fps_values, codes, labels, "fps")
         for label, value in zip(labels, per_fps, strict=True):
-            check_fps(value, f"fps of instance {label!r}")
-            if fps is not None and check_fps(fps) != value:
+            positive_number(value, f"fps of instance {label!r}")
+            if fps is not None and positive_number(fps, "fps") != value:
                 raise ValueError(
                     f"fps={fps!r} disagrees with the file's fps column ({value!r} for instance "
                     f"{label!r}); leave fps out to use the column"
@@ -287,7 +288,7 @@ def _instances(
                 "fps is required: the CSV has no 'fps' column, so pass the frame rate, e.g. "
                 "read_csv(path, fps=30)"
             )
-        per_fps = [check_fps(fps)] * len(labels)
+        per_fps = [positive_number(fps, "fps")] * len(labels)
     if "units" in text:
         per_units = _constant_per_instance(text["units"], codes, labels, "units")
         if units is not None:

@@ -16,7 +16,6 @@ import numpy as np
 from forcefit._typing import FloatArray, IntArray
 from forcefit.data._checks import (
     PathOrBuffer,
-    check_fps,
     check_ids,
     is_path,
     parse_numbers,
@@ -24,6 +23,7 @@ from forcefit.data._checks import (
 )
 from forcefit.data.reading import missing_notes, warn_about_reading
 from forcefit.data.trajectories import Trajectories, register_format_functions
+from forcefit.validation import positive_number
 
 __all__ = ["read_tracker"]
 
@@ -344,10 +344,10 @@ def _parse_export(
         frames = np.zeros(1, dtype=np.intp)
         if fps is None:
             raise ValueError("a Tracker export with one row cannot give the frame rate; pass fps")
-        rate = check_fps(fps)
+        rate = positive_number(fps, "fps")
     else:
         frames, implied = _tracker_frames(times, time_cells, data_lines)
-        rate = implied if fps is None else check_fps(fps)
+        rate = implied if fps is None else positive_number(fps, "fps")
 
     positions = np.full((int(frames[-1]) + 1, len(names), 2), np.nan)
     for a, (name, (jx, jy)) in enumerate(zip(names, columns, strict=True)):

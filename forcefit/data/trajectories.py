@@ -29,12 +29,12 @@ from forcefit._typing import FloatArray, IntArray
 from forcefit.data._checks import (
     PathOrBuffer,
     check_body_length,
-    check_fps,
     check_herder,
     check_ids,
     check_positions,
 )
 from forcefit.data.reading import ReadNote, reading_table
+from forcefit.validation import positive_number
 
 __all__ = ["LONG_COLUMNS", "Trajectories", "TrajectorySet", "from_arrays"]
 
@@ -153,7 +153,7 @@ class Trajectories:
         reading: Iterable[ReadNote] | pd.DataFrame = (),
     ) -> None:
         array = check_positions(positions)
-        fps_value = check_fps(fps)
+        fps_value = positive_number(fps, "fps")
         labels = check_ids(ids, array.shape[1])
         herder_index = check_herder(herder, labels)
         if not isinstance(units, str) or not units:

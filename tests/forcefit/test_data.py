@@ -100,7 +100,8 @@ def test_positions_are_a_read_only_copy_and_the_object_is_immutable():
         ({"herder": True}, TypeError, "herder must be None, an id"),
         ({"units": ""}, ValueError, "units must be a non-empty string"),
         ({"body_length": 10.0}, ValueError, "body_length must be None when units is 'BL'"),
-        ({"units": "px", "body_length": -1.0}, ValueError, "body_length must be a positive finite"),
+        ({"units": "px", "body_length": -1.0}, ValueError, "body_length must be None or a positive finite number, got -1.0"),
+        ({"fps": True}, ValueError, "fps must be a positive finite number, got True"),
     ],
 )
 def test_constructor_validation_names_the_argument(kwargs, error, message):
