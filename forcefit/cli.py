@@ -37,6 +37,7 @@ from forcefit.regressors import (
     NonNegativeRidge,
 )
 from forcefit.terms import BUILTIN_TERMS
+from forcefit.validation import number
 
 REGRESSORS = ("nnls", "ridge", "lasso", "elasticnet")
 
@@ -61,8 +62,7 @@ def make_library(name: str, width: float = 0.0) -> ForceLibrary:
     """A preset library by name; ``width`` > 0 gives the harem's zones soft edges."""
     if name not in PRESETS:
         raise ValueError(f"unknown library {name!r}; expected one of {sorted(PRESETS)}")
-    if width < 0 or not np.isfinite(width):
-        raise ValueError(f"--width must be a non-negative number of body lengths, got {width}")
+    number(0, kind="a non-negative number of body lengths")(width, "--width")
     if width > 0:
         if name != "harem":
             raise ValueError(f"--width applies to the harem library's zones, not to {name!r}")
