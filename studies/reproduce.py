@@ -452,25 +452,6 @@ def _num(value: Any, digits: int = 2) -> str:
     return str(value)
 
 
-def _harem(s: dict[str, Any]) -> list[tuple[str, str, str]]:
-    t = s["thesis"]
-
-    def pm(prefix: str, source: dict[str, Any]) -> str:
-        return f"{_num(source[prefix + '_mean'])} ± {_num(source[prefix + '_sd'])}"
-
-    return [
-        ("rollout RMSE, specific coefficients (BL)", pm("rmse_specific", t), pm("rmse_specific", s)),
-        ("rollout RMSE, shared coefficients (BL)", pm("rmse_shared", t), pm("rmse_shared", s)),
-        ("shared, without attraction (BL)", pm("rmse_without_attraction", t), pm("rmse_without_attraction", s)),
-        ("directional error, shared rollout", _num(t["directional_error_mean"], 3), _num(s["directional_error_mean"], 3)),
-    ]
-
-
-def _ablation(s: dict[str, Any]) -> list[tuple[str, str, str]]:
-    needed = s["harem"]["needed_terms"]["rmse"]
-    return [("harem terms needed (held-out RMSE)", "attraction removable (§4.5)", ", ".join(needed))]
-
-
 def _fish(s: dict[str, Any]) -> list[tuple[str, str, str]]:
     return [("zebrafish held-out directional error, model vs inertia only", "not in the thesis",
              f"{s['directional_error_model']:.4f} vs {s['directional_error_baseline']:.4f} "
@@ -497,7 +478,7 @@ def _bc_generalisation(s: dict[str, Any]) -> list[tuple[str, str, str]]:
 #: the headline readers of the studies not yet converted to the study contract of
 #: :mod:`studies._common`; a converted study has its ``headline_rows`` beside it
 UNCONVERTED_HEADLINES: dict[str, Callable[[dict[str, Any]], list[tuple[str, str, str]]]] = {
-    "harem": _harem, "ablation": _ablation, "fish": _fish,
+    "fish": _fish,
     "bc_learning_curve": _bc_learning_curve, "bc_generalisation": _bc_generalisation,
 }
 

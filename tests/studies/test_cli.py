@@ -32,6 +32,14 @@ BEFORE = {
     "model_selection": [
         "--out DIR", "--quick", "--seed SEED", "--n-jobs N_JOBS", "--no-harem", "--no-sheep", "--fresh", "--quiet",
     ],
+    "harem": [
+        "--data FILE.csv", "--out DIR", "--width BL", "--lowpass HZ", "--fps FPS", "--seed SEED", "--quick",
+        "--instance-variation SD", "--linkage {single,complete,average,weighted,ward}", "--no-one-mode", "--quiet",
+    ],
+    "ablation": [
+        "--out DIR", "--quick", "--seed SEED", "--n-jobs N_JOBS", "--n-boot N_BOOT", "--no-harem", "--no-sheep",
+        "--fresh", "--quiet",
+    ],
 }
 
 ADDED = {
@@ -45,6 +53,10 @@ ADDED = {
         "--data FILE.csv", "--fps FPS", "--alphas ALPHA [ALPHA ...]", "--radii BL [BL ...]",
         "--sheep-radii M [M ...]", "--sheep-dog-radii M [M ...]", "--candidates NAME [NAME ...]",
     ],
+    "harem": ["--n-jobs N_JOBS"],
+    "ablation": [
+        "--data FILE.csv", "--fps FPS", "--n-boot-coefficients N_BOOT_COEFFICIENTS", "--confidence CONFIDENCE",
+    ],
 }
 
 #: the Config of an empty command line, before the conversion (the old parsers' defaults)
@@ -56,6 +68,10 @@ DEFAULTS = {
     "time_varying": dict(out="results/time_varying", quick=False, seeds=tuple(range(10)), n_jobs=1, verbose=True),
     "model_selection": dict(out="results/model_selection", quick=False, seed=0, n_jobs=1, harem=True, sheep=True,
                             cache=True, verbose=True),
+    "harem": dict(data=None, out="results/harem", width=1.0, lowpass=None, fps=None, seed=0, quick=False,
+                  instance_variation=0.0, linkage="average", one_mode=True, verbose=True),
+    "ablation": dict(out="results/ablation", quick=False, seed=0, n_jobs=1, n_boot=None, harem=True, sheep=True,
+                     cache=True, verbose=True),
 }
 
 #: every old option given, and the settings it made before the conversion
@@ -78,6 +94,16 @@ GIVEN = {
         "--out d --quick --seed 3 --n-jobs 2 --no-harem --no-sheep --fresh --quiet",
         dict(out="d", quick=True, seed=3, n_jobs=2, harem=False, sheep=False, cache=False, verbose=False),
     ),
+    "harem": (
+        "--data h.csv --out d --width 0 --lowpass 5 --fps 25 --seed 2 --quick --instance-variation 0.3 "
+        "--linkage ward --no-one-mode --quiet",
+        dict(data="h.csv", out="d", width=0.0, lowpass=5.0, fps=25.0, seed=2, quick=True, instance_variation=0.3,
+             linkage="ward", one_mode=False, verbose=False),
+    ),
+    "ablation": (
+        "--out d --quick --seed 3 --n-jobs 2 --n-boot 50 --no-harem --no-sheep --fresh --quiet",
+        dict(out="d", quick=True, seed=3, n_jobs=2, n_boot=50, harem=False, sheep=False, cache=False, verbose=False),
+    ),
 }
 
 #: a bad value on each study's command line and the message it is refused with
@@ -86,6 +112,8 @@ REFUSED = {
     "nonlinear": ("--starts 0", "starts must be a positive integer, got 0"),
     "time_varying": ("--seeds -1", "seeds must be a non-empty sequence of non-negative integers, got (-1,)"),
     "model_selection": ("--n-jobs 0", "n_jobs must be a non-zero integer, got 0"),
+    "harem": ("--lowpass 0", "lowpass must be None or a positive number, got 0.0"),
+    "ablation": ("--n-boot 0", "n_boot must be None or a positive integer, got 0"),
 }
 
 
