@@ -6,7 +6,7 @@ Submodules, by concern:
 ``config``    :func:`setting` and :class:`StudyConfig`: a study's settings with their help, quick
               values and checkers; ``effective()``, ``validate()``, ``record()``
 ``checks``    the checkers of settings (``positive_int``, ``sequence_of(...)``, ...)
-``cli``       options made from settings dataclasses and back; :class:`Mode`
+``cli``       options made from settings dataclasses and back; :class:`Mode`, :class:`Commands`
 ``study``     :class:`Result`, :class:`StudyDefinition` (the generated ``main`` and
               ``reproduce``), :func:`start`
 ``progress``  :class:`Reporter`, :class:`Progress`, :func:`log`
@@ -53,6 +53,7 @@ A study module is *converted* to the contract when it has:
 from studies._common.cells import Cache, read_cell, run_cells
 from studies._common.checks import (
     Check,
+    integer_at_least,
     is_integer,
     is_number,
     items_of,
@@ -69,12 +70,13 @@ from studies._common.checks import (
     positive_numbers,
     sequence_of,
 )
-from studies._common.cli import Mode, add_arguments, from_arguments
+from studies._common.cli import Commands, Mode, add_arguments, from_arguments
 from studies._common.config import (
     NOT_QUICK,
     Setting,
     StudyConfig,
     at_most,
+    check_settings,
     data_setting,
     first,
     fps_setting,
@@ -111,6 +113,7 @@ __all__ = [
     "Cache",
     "Check",
     "Clock",
+    "Commands",
     "HeadlineRow",
     "Mode",
     "Progress",
@@ -122,6 +125,7 @@ __all__ = [
     "add_arguments",
     "at_most",
     "build_parser",
+    "check_settings",
     "data_setting",
     "digest",
     "file_digest",
@@ -129,6 +133,7 @@ __all__ = [
     "fmt",
     "fps_setting",
     "from_arguments",
+    "integer_at_least",
     "is_integer",
     "is_number",
     "items_of",

@@ -47,11 +47,15 @@ class Check:
         What the value must be, as it reads after "must be" ("a positive integer").
     accepts : callable
         ``accepts(value) -> bool``.
+    plural : str, optional
+        The kind of many values, as :func:`sequence_of` says it (default: the kind without its
+        article, with an "s").
     """
 
-    def __init__(self, kind: str, accepts: Callable[[Any], bool]) -> None:
+    def __init__(self, kind: str, accepts: Callable[[Any], bool], plural: str | None = None) -> None:
         self.kind = kind
         self.accepts = accepts
+        self.plural = plural
 
     def __call__(self, name: str, value: Any) -> None:
         if not self.accepts(value):
@@ -69,8 +73,10 @@ positive_number = Check("a positive number", lambda v: is_number(v) and v > 0)
 non_negative_number = Check("a non-negative number", lambda v: is_number(v) and v >= 0)
 
 
-def _plural(kind: str) -> str:
-    words = kind.removeprefix("a ").removeprefix("an ")
+def _plural(check: Check) -> str:
+    if check.plural is not None:
+        return check.plural
+    words = check.kind.removeprefix("a ").removeprefix("an ")
     return words if words.endswith("s") else words + "s"
 
 
@@ -80,13 +86,24 @@ def _sequence(value: Any) -> bool:
 
 def sequence_of(check: Check, empty: bool = False) -> Check:
     """A checker of sequences whose every item passes ``check`` (non-empty unless ``empty``)."""
-    kind = f"a {'' if empty else 'non-empty '}sequence of {_plural(check.kind)}"
+    kind = f"a {'' if empty else 'non-empty '}sequence of {_plural(check)}"
     return Check(kind, lambda v: _sequence(v) and (empty or len(v) > 0) and all(check.accepts(x) for x in v))
 
 
 def optional(check: Check) -> Check:
     """``check``, or None."""
     return Check(f"None or {check.kind}", lambda v: v is None or check.accepts(v))
+
+
+def integer_at_least(minimum: int) -> Check:
+    """An integer (not a bool) of at least ``minimum``: :func:`forcefit.validation.integer` as a checker here.
+
+    Worded as it words it (``"<name> must be an integer >= 2, got 1"``).
+    """
+    from forcefit.validation import integer
+
+    check = integer(minimum)
+    return Check(check.kind, check.accepts, plural=check.plural)
 
 
 def one_of(choices: Sequence[Any]) -> Check:

@@ -25,14 +25,38 @@ class Mode:
 
     ``--<name>`` selects it; the options of ``settings`` (a frozen dataclass of
     :func:`~studies._common.setting` fields) are listed in a group titled ``name``, and
-    ``run(settings, config)`` is called with them and the study's Config of the same command
-    line (its ``verbose``, say). A ValueError it raises is refused as the study's own.
+    ``run(settings, config)`` is called with them, checked, and the study's Config of the same
+    command line (its ``verbose``, say). A ValueError it raises is refused as the study's own.
+    In a command line of :class:`Commands` the mode is the subcommand ``name`` instead, with
+    the options of ``settings`` only, and ``config`` is the Config's defaults.
     """
 
     name: str
     help: str
     settings: type
     run: Callable[[Any, Any], Any]
+
+
+@dataclass(frozen=True)
+class Commands:
+    """A command line of subcommands: ``python -m studies.<name> <command> [options]``.
+
+    The subcommand ``study`` runs the study with the Config's options; every :class:`Mode` is
+    the subcommand of its name, with its settings' options (instead of a ``--<name>`` switch).
+
+    Parameters
+    ----------
+    study : str
+        The subcommand that runs the study.
+    help : str
+        Its line in ``--help``.
+    metavar : str, default "COMMAND"
+        How ``--help`` names the subcommand.
+    """
+
+    study: str
+    help: str
+    metavar: str = "COMMAND"
 
 
 def value_type(hint: Any) -> tuple[type, bool]:
@@ -122,4 +146,4 @@ def from_arguments(cls: type, arguments: argparse.Namespace) -> Any:
     return cls(**values)
 
 
-__all__ = ["Mode", "add_arguments", "from_arguments", "option_of", "value_type"]
+__all__ = ["Commands", "Mode", "add_arguments", "from_arguments", "option_of", "value_type"]

@@ -237,6 +237,23 @@ def _checks(meta: Setting, value: Any) -> list[Callable[[str, Any], None]]:
     return found
 
 
+def check_settings(values: Any) -> None:
+    """Run the checker and the choices of every setting of a settings dataclass instance.
+
+    :meth:`StudyConfig.validate` runs them for a study's Config; the command line runs them for
+    a :class:`~studies._common.Mode`'s settings.
+
+    Raises
+    ------
+    ValueError
+        Naming the setting that is out of range, what it must be and what it is.
+    """
+    for f, meta in settings(type(values)):
+        value = getattr(values, f.name)
+        for check in _checks(meta, value):
+            check(f.name, value)
+
+
 @dataclass(frozen=True)
 class StudyConfig:
     """The settings every study has; a study's Config subclasses it (frozen) and adds its own.
@@ -310,10 +327,7 @@ class StudyConfig:
         ValueError
             Naming the setting that is out of range, what it must be and what it is.
         """
-        for f, meta in settings(type(self)):
-            value = getattr(self, f.name)
-            for check in _checks(meta, value):
-                check(f.name, value)
+        check_settings(self)
         self.check()
 
     def check(self) -> None:
@@ -343,6 +357,7 @@ __all__ = [
     "Setting",
     "StudyConfig",
     "at_most",
+    "check_settings",
     "data_setting",
     "default_of",
     "first",

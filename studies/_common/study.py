@@ -12,8 +12,8 @@ from typing import Any
 
 import pandas as pd
 
-from studies._common.cli import Mode, add_arguments, from_arguments
-from studies._common.config import StudyConfig, settings
+from studies._common.cli import Commands, Mode, add_arguments, from_arguments
+from studies._common.config import StudyConfig, check_settings, settings
 
 #: a headline row of the combined report: (quantity, the thesis's number, ours)
 HeadlineRow = tuple[str, str, str]
@@ -91,6 +91,9 @@ class StudyDefinition:
     finish : callable, optional
         ``finish(result)``, called by the command line after a successful run (to print a
         headline, say).
+    commands : Commands, optional
+        A command line of subcommands (the study's and one per mode) instead of options and
+        switches.
     """
 
     config: type[StudyConfig]
@@ -101,6 +104,7 @@ class StudyDefinition:
     quick_reproduction: Mapping[str, Any] | None = None
     refused: tuple[type[BaseException], ...] = (ValueError, FileNotFoundError)
     finish: Callable[[Any], None] | None = None
+    commands: Commands | None = None
 
     @property
     def name(self) -> str:
@@ -120,10 +124,25 @@ class StudyDefinition:
         return run_command_line(self, argv)
 
 
+#: where the parsed arguments of a command line of :class:`Commands` name the subcommand given
+COMMAND = "_command"
+
+
 def build_parser(definition: StudyDefinition) -> argparse.ArgumentParser:
-    """The command line of ``python -m studies.<name>``: its Config's options, then its modes'."""
+    """The command line of ``python -m studies.<name>``: its Config's options, then its modes'.
+
+    With ``definition.commands``, one subcommand per mode (first) and the study's, each with
+    its own options.
+    """
     parser = argparse.ArgumentParser(prog=f"python -m studies.{definition.name}",
                                      description=definition.description)
+    commands = definition.commands
+    if commands is not None:
+        choices = parser.add_subparsers(dest=COMMAND, metavar=commands.metavar, required=True)
+        for name, help, cls in [*((m.name, m.help, m.settings) for m in definition.modes),
+                                (commands.study, commands.help, definition.config)]:
+            add_arguments(choices.add_parser(name, help=help, description=help), cls)
+        return parser
     add_arguments(parser, definition.config)
     names = [f.name for f, _ in settings(definition.config)]
     for mode in definition.modes:
@@ -144,7 +163,7 @@ def _message(error: BaseException) -> str:
 
 
 def run_command_line(definition: StudyDefinition, argv: Sequence[str] | None = None) -> int:
-    """Parse ``argv``, make the Config and run the study (or the mode its switch selects).
+    """Parse ``argv``, make the Config and run the study (or the mode its switch or subcommand selects).
 
     Returns
     -------
@@ -154,12 +173,19 @@ def run_command_line(definition: StudyDefinition, argv: Sequence[str] | None = N
         options it cannot parse.
     """
     arguments = build_parser(definition).parse_args(argv)
-    config = from_arguments(definition.config, arguments)
+    if definition.commands is not None:
+        chosen = [m for m in definition.modes if m.name == getattr(arguments, COMMAND)]
+    else:
+        chosen = [m for m in definition.modes if getattr(arguments, m.name)]
+    # a mode's subcommand has none of the Config's options: its config is the defaults
+    commanded = bool(chosen) and definition.commands is not None
+    config = definition.config() if commanded else from_arguments(definition.config, arguments)
     try:
-        for mode in definition.modes:
-            if getattr(arguments, mode.name):
-                mode.run(from_arguments(mode.settings, arguments), config)
-                return 0
+        if chosen:
+            mode_settings = from_arguments(chosen[0].settings, arguments)
+            check_settings(mode_settings)
+            chosen[0].run(mode_settings, config)
+            return 0
         result = definition.run(config)
     except definition.refused as error:
         print(f"studies.{definition.name}: error: {_message(error)}", file=sys.stderr)

@@ -172,6 +172,45 @@ def test_repeated_names_between_the_config_and_a_mode_are_refused():
         StudyDefinition(DemoConfig, run_demo, rows, "", modes=(Mode("x", "", Clash, print),)).parser()
 
 
+def test_integer_at_least_names_its_bound():
+    from studies._common import integer_at_least, sequence_of
+
+    integer_at_least(2)("replicates", 2)
+    for bad in (1, 2.0, True):
+        with pytest.raises(ValueError, match=rf"^replicates must be an integer >= 2, got {bad!r}$"):
+            integer_at_least(2)("replicates", bad)
+    with pytest.raises(ValueError, match=r"^sizes must be a non-empty sequence of integers >= 2, got \(1,\)$"):
+        sequence_of(integer_at_least(2))("sizes", (1,))
+
+
+@dataclass(frozen=True)
+class Checked:
+    runs: int = setting(3, check=positive_int, help="runs")
+
+
+def test_a_command_line_of_subcommands_runs_the_study_or_a_mode(tmp_path, capsys):
+    from studies._common import Commands
+
+    seen: list = []
+    definition = StudyDefinition(
+        DemoConfig, run_demo, rows, description="Subcommands.",
+        modes=(Mode("bench", "time it", Knobs, lambda knobs, config: seen.append((knobs, config))),
+               Mode("check", "checked", Checked, lambda knobs, config: seen.append(knobs))),
+        commands=Commands("report", "the study", metavar="WHAT"),
+    )
+    parser = definition.parser()
+    assert "{bench,check,report}" not in parser.format_usage() and "WHAT" in parser.format_usage()
+    assert definition.main(["bench", "--runs", "5", "--json"]) == 0
+    assert seen[-1] == (Knobs(runs=5, as_json=True), DemoConfig())  # the Config's defaults
+    assert definition.main(["report", "--out", str(tmp_path / "a"), "--episodes", "3", "--quiet"]) == 0
+    assert (tmp_path / "a").is_dir()
+    assert definition.main(["check", "--runs", "0"]) == 2  # a mode's settings are checked
+    assert "studies.demo: error: runs must be a positive integer, got 0" in capsys.readouterr().err
+    for argv in ([], ["bench", "--episodes", "3"], ["report", "--runs", "2"]):
+        with pytest.raises(SystemExit):
+            definition.main(argv)
+
+
 def test_the_data_setting_is_recorded_at_its_default_when_asked_and_its_file_read_in_the_options_terms(tmp_path):
     from studies._common import data_setting, fps_setting, read_data_csv
 
