@@ -17,20 +17,20 @@ rho_s/h = 2. The study measures how well they come back.
 Cells. One cell is (flock size N, noise e, replicate k): episodes ``k E .. (k + 1) E - 1`` of the
 root seed (``E = --episodes``) under the heuristic dog (:func:`dogsim.runner.run`, at most
 ``--max-steps`` steps each), turned into forcefit trajectories
-(:func:`dogsim.datasets.recording_to_trajectories`) and fitted three ways, one pooled coefficient
-vector each (``min_speed=0.5``, ``min_displacement=0``: lengths are metres, a sheep steps 1 m or
-stands):
+(:func:`dogsim.datasets.recording_to_trajectories`) and fitted three ways by
+:class:`forcefit.model.ForceModel`, one pooled coefficient vector each (``min_speed=0.5``,
+``min_displacement=0``: lengths are metres, a sheep steps 1 m or stands):
 
 ``heading``
-    the default heading fit: linear (perpendicular) start, then the cosine refinement of
-    :class:`forcefit.model.ForceModel` (``heading_loss="cosine"``);
+    the default heading fit: linear (perpendicular) start, then the cosine refinement
+    (``heading_loss="cosine"``);
 ``perpendicular``
     the linear fit alone (``heading_loss="perpendicular"``), biased by errors in variables;
 ``heading_dog_of_step``
-    the default fit with the dog's position taken one frame later. In
-    :meth:`dogsim.env.HerdingSimulation.step` the dog moves first and the sheep respond to its
-    new position, so the step of frame t -> t + 1 sees the dog of frame t + 1, while the design
-    pairs the sheep of frame t with the dog of frame t. This diagnostic fit shows what that
+    the default fit of the trajectories paired as the sheep responded to them
+    (``pairing="response"`` of :func:`~dogsim.datasets.recording_to_trajectories`: the dog moves
+    first, so the sheep's step from frame t answers the dog of frame t + 1), where the recorded
+    pairing gives the sheep of frame t the dog of frame t. This diagnostic fit shows what that
     one-frame offset costs.
 
 Two sweeps: flock sizes ``--sizes`` at the default noise, and noise levels ``--noise`` at
@@ -40,10 +40,12 @@ Two sweeps: flock sizes ``--sizes`` at the default noise, and noise levels ``--n
 fraction of design rows in which each term acts (``activity.csv`` per replicate).
 
 Convergence. The cosine refinement starts from the linear solution; every cosine fit is also
-maximised from the true ratios (:func:`refine_from`: forcefit's own refinement, another start). When
+refined from the true ratios (:func:`forcefit.model.refine_heading` over the same terms). When
 that ends higher, the default fit stalled below a better point (``convergence.csv``); the
-smallest predicted force over the rows at the fit (``min_force``) shows whether it stopped where
-a row's force passes through zero, a kink of the objective.
+objective is the mean cosine between observed heading and predicted force, one minus the mean
+:func:`forcefit.metrics.directional_error`, and the smallest predicted force over the rows at
+the fit (``min_force``) shows whether it stopped where a row's force passes through zero, a kink
+of the objective.
 
 Files in ``--out`` (default ``results/sheep_recovery``): ``cells.csv``, ``estimates.csv``,
 ``activity.csv``, ``convergence.csv``, ``recovery.png`` (recovered ratio per term against the
@@ -53,6 +55,11 @@ statement, the estimates, the headline), ``run.json`` (times, directory), ``repo
 ``cache/`` holds one JSON file per cell, so an interrupted run resumes and a changed setting
 recomputes only the cells it touches.
 
+The study has no ``--data``: what it measures is the error against coefficients the simulator
+was given, across flock sizes and noise levels it sets; a recording of real sheep has neither.
+Fit one with ``forcefit fit --library sheep FILE.csv`` (or :class:`~forcefit.model.ForceModel`
+with :func:`forcefit.library.sheep` and ``target="heading"``).
+
 The thesis (section 2.1, eqs. 2.1-2.6) states the model but none of its numbers: the weights
 "are heuristically chosen". The truth used here is therefore dogsim's ``FlockParams``, the values
 of Strömbom et al. (2014).
@@ -60,34 +67,48 @@ of Strömbom et al. (2014).
 
 from __future__ import annotations
 
-import argparse
 import math
 import shlex
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from dogsim.datasets import recording_to_trajectories
+from dogsim.env import HerdingConfig
+from dogsim.flock import FlockParams
+from dogsim.runner import run as run_episodes
+from forcefit.library import DesignMatrix, sheep
+from forcefit.metrics import mean_directional_error
+from forcefit.model import ForceModel, refine_heading
 from studies._common import (
     Progress,
+    Result,
+    StudyConfig,
+    StudyDefinition,
     digest,
+    integer_at_least,
     json_ready,
-    log,
     markdown_table,
+    non_negative_int,
+    non_negative_number,
+    positive_int,
     read_cell,
     records,
     run_cells,
+    sequence_of,
+    setting,
+    start,
     write_json_atomically,
     write_summary,
 )
 
-STUDY = "sheep_recovery"
 #: bump when a cell's computation changes (invalidates the cache)
 CELL_VERSION = 2
 #: the fitted ratios: forcefit term name -> (Strömbom weight, its symbol)
@@ -127,146 +148,59 @@ DEFAULT_SIZES = (5, 25, 50, 100)
 DEFAULT_NOISE = (0.1, 0.3, 0.6, 1.0)
 
 
-def _is_int(value: Any) -> bool:
-    return not isinstance(value, bool) and isinstance(value, int | np.integer)
-
-
-def _is_real(value: Any) -> bool:
-    return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating)
-
-
 @dataclass(frozen=True)
-class SheepRecoveryConfig:
-    """Settings of the sheep-coefficient recovery study (see the module docstring).
+class SheepRecoveryConfig(StudyConfig):
+    """Settings of the sheep-coefficient recovery study (each field's help is its option's in ``--help``).
 
     Parameters
     ----------
-    out : str or Path, default "results/sheep_recovery"
-        Directory of the tables, figure, summary and report (created).
     flock_sizes : tuple of int, default (5, 25, 50, 100)
-        Flock sizes of the size sweep (at the default noise, e = 0.3); at least 2 sheep each.
+        Flock sizes of the size sweep (at the default noise, e = 0.3); at least 2 sheep each
+        (``--sizes``; quick (10, 25, 50)).
     noise_levels : tuple of float, default (0.1, 0.3, 0.6, 1.0)
-        Noise weights e of the noise sweep; empty to skip it.
+        Noise weights e of the noise sweep; empty to skip it (``--noise``; quick (0.1, 0.3, 1.0)).
     noise_sheep : int, default 25
         Flock size of the noise sweep.
     n_replicates : int, default 5
-        Independent replicates per sweep point (at least 2: the intervals are across them).
+        Independent replicates per sweep point (at least 2: the intervals are across them;
+        ``--replicates``; quick 3).
     n_episodes : int, default 4
-        Episodes per replicate; replicate k runs episodes ``k * n_episodes ..`` of ``seed``.
+        Episodes per replicate; replicate k runs episodes ``k * n_episodes ..`` of ``seed``
+        (``--episodes``; quick 2).
     max_steps : int, default 250
-        Time limit of an episode (at least 3: a fitted row needs a step before and after it).
+        Time limit of an episode (at least 3: a fitted row needs a step before and after it;
+        quick 150).
     seed : int, default 0
         Root seed of the episodes (:func:`dogsim.runner.run`).
-    n_jobs : int, default 1
-        Cells in parallel (joblib workers; -1 for all cores). The numbers do not depend on it.
-    quick : bool, default False
-        A small version (sizes 10, 25, 50; noise 0.1, 0.3, 1.0; 3 replicates of 2 episodes of at
-        most 150 steps), for demonstrations.
-    verbose : bool, default True
-        Report progress.
+    out, quick, n_jobs, verbose
+        As in :class:`~studies._common.StudyConfig` (``out`` default ``results/sheep_recovery``);
+        the ``n_jobs`` workers run the cells.
     """
 
-    out: str | Path = "results/sheep_recovery"
-    flock_sizes: tuple[int, ...] = DEFAULT_SIZES
-    noise_levels: tuple[float, ...] = DEFAULT_NOISE
-    noise_sheep: int = 25
-    n_replicates: int = 5
-    n_episodes: int = 4
-    max_steps: int = 250
-    seed: int = 0
-    n_jobs: int = 1
-    quick: bool = False
-    verbose: bool = True
+    study: ClassVar[str] = "sheep_recovery"
 
-    def effective(self) -> SheepRecoveryConfig:
-        """The settings actually run (``quick`` applied), checked.
-
-        Returns
-        -------
-        SheepRecoveryConfig
-            With ``quick=False``.
-
-        Raises
-        ------
-        ValueError
-            Naming the setting that is out of range.
-        """
-        self.validate()
-        if not self.quick:
-            return self
-        return replace(
-            self,
-            flock_sizes=(10, 25, 50),
-            noise_levels=(0.1, 0.3, 1.0),
-            n_replicates=3,
-            n_episodes=2,
-            max_steps=150,
-            quick=False,
-        )
-
-    def validate(self) -> None:
-        """Raise ValueError naming the setting that is out of range."""
-        sizes = self.flock_sizes
-        if (
-            isinstance(sizes, str | bytes)
-            or not isinstance(sizes, Sequence)
-            or not sizes
-            or any(not _is_int(n) or n < 2 for n in sizes)
-        ):
-            raise ValueError(f"flock_sizes must be a non-empty sequence of integers >= 2, got {sizes!r}")
-        levels = self.noise_levels
-        if (
-            isinstance(levels, str | bytes)
-            or not isinstance(levels, Sequence)
-            or any(not _is_real(e) or not math.isfinite(float(e)) or e < 0 for e in levels)
-        ):
-            raise ValueError(
-                f"noise_levels must be a sequence of finite non-negative numbers, got {levels!r}"
-            )
-        for name, value, low in (
-            ("noise_sheep", self.noise_sheep, 2),
-            ("n_replicates", self.n_replicates, 2),
-            ("n_episodes", self.n_episodes, 1),
-            ("max_steps", self.max_steps, 3),
-        ):
-            if not _is_int(value) or value < low:
-                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-        if not _is_int(self.seed) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        if not _is_int(self.n_jobs) or (self.n_jobs < 1 and self.n_jobs != -1):
-            raise ValueError(f"n_jobs must be a positive integer or -1, got {self.n_jobs!r}")
+    flock_sizes: tuple[int, ...] = setting(
+        DEFAULT_SIZES, option="--sizes", metavar="N", quick=(10, 25, 50), check=sequence_of(integer_at_least(2)),
+        help="flock sizes of the size sweep, at the default noise",
+    )
+    noise_levels: tuple[float, ...] = setting(
+        DEFAULT_NOISE, option="--noise", metavar="E", nargs="*", quick=(0.1, 0.3, 1.0),
+        check=sequence_of(non_negative_number, empty=True), help="noise weights e of the noise sweep; none to skip it",
+    )
+    noise_sheep: int = setting(25, metavar="N", check=integer_at_least(2), help="flock size of the noise sweep")
+    n_replicates: int = setting(5, option="--replicates", quick=3, check=integer_at_least(2),
+                                help="independent replicates per sweep point; the intervals are across them")
+    n_episodes: int = setting(4, option="--episodes", quick=2, check=positive_int, help="episodes per replicate")
+    max_steps: int = setting(250, quick=150, check=integer_at_least(3), help="time limit of an episode")
+    seed: int = setting(0, check=non_negative_int, help="root seed of the episodes")
 
 
-@dataclass
-class SheepRecoveryResult:
-    """What :func:`run` produced.
-
-    Attributes
-    ----------
-    config : SheepRecoveryConfig
-        The settings run (``quick`` applied).
-    out : Path
-        The study's directory.
-    tables : dict of str to DataFrame
-        ``"cells"`` (one row per cell, fit and term), ``"estimates"`` (per sweep point, fit and
-        term) and ``"activity"`` (per cell and term).
-    figures : dict of str to Path
-    summary : dict
-        What went into ``summary.json`` and ``run.json`` together (JSON-ready).
-    seconds : float
-        Wall time of the run.
-    """
-
-    config: SheepRecoveryConfig
-    out: Path
-    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
-    figures: dict[str, Path] = field(default_factory=dict)
-    summary: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0
+#: the result of :func:`run` (the common :class:`studies._common.Result`)
+SheepRecoveryResult = Result
 
 
 # -- truth ----------------------------------------------------------------------------------------
-def truth(params: Any = None) -> dict[str, float]:
+def truth(params: FlockParams | None = None) -> dict[str, float]:
     """The ratios the heading fit should return: c/h, rho_a/h, rho_s/h by forcefit term name.
 
     Parameters
@@ -278,112 +212,65 @@ def truth(params: Any = None) -> dict[str, float]:
     -------
     dict of str to float
     """
-    from dogsim.flock import FlockParams
-
     params = FlockParams() if params is None else params
     return {term: getattr(params, weight) / params.h for term, (weight, _) in TERMS.items()}
 
 
 # -- one cell -------------------------------------------------------------------------------------
-def mean_cosine(design: Any, coef: np.ndarray) -> tuple[float, float]:
-    """The heading fit's objective at ``coef``, and the smallest predicted force over the rows.
+def model(params: FlockParams, heading_loss: str = "cosine") -> ForceModel:
+    """The study's force model of dogsim's sheep: the Strömbom library of ``params``, heading target.
 
-    Parameters
-    ----------
-    design : forcefit.library.DesignMatrix
-        Of the heading target (with ``features`` and ``headings``).
-    coef : ndarray of shape (n_terms,)
-        Every term's coefficient, the reference included, in the library's order.
-
-    Returns
-    -------
-    mean_cosine : float
-        ``mean_r u_r . unit(F_r c)``, what the cosine refinement maximises.
-    min_force : float
-        ``min_r |F_r c|``: near 0, a row's predicted direction flips there and the objective has
-        a kink.
+    Pooled, inertia the reference, the study's thresholds (:data:`MIN_SPEED`,
+    :data:`MIN_DISPLACEMENT`); ``heading_loss`` ``"cosine"`` or ``"perpendicular"``.
     """
-    force = np.einsum("rak,k->ra", design.features, np.asarray(coef, dtype=float))
-    norm = np.sqrt(np.einsum("ra,ra->r", force, force))
-    cosine = np.einsum("ra,ra->r", design.headings, force) / np.maximum(norm, 1e-300)
-    return float(np.mean(cosine)), float(norm.min())
-
-
-def refine_from(design: Any, start: np.ndarray) -> np.ndarray:
-    """Maximise the heading fit's objective from ``start``: forcefit's cosine refinement.
-
-    :func:`forcefit.model.refine_heading`, which :class:`forcefit.model.ForceModel` runs from the
-    linear solution, here from a chosen start: from the true ratios it tells whether the default
-    fit stopped at a lower point.
-
-    Parameters
-    ----------
-    design : forcefit.library.DesignMatrix
-        Of the heading target, reference first (inertia).
-    start : ndarray of shape (n_terms,)
-        Every coefficient, the reference's (1) included.
-
-    Returns
-    -------
-    ndarray of shape (n_terms,)
-    """
-    from forcefit.model import refine_heading
-
-    start = np.asarray(start, dtype=float)
-    acts = (design.features != 0).any(axis=(0, 1))  # as ForceModel: a term that never acts stays put
-    return refine_heading(design.features, design.headings, start, 0, acts)[0]
-
-
-def _fit(design: Any, heading_loss: str, params: Any) -> tuple[Any, dict[str, Any]]:
-    from forcefit.library import sheep
-    from forcefit.model import ForceModel
-
-    model = ForceModel(
+    return ForceModel(
         library=sheep(r_a=params.r_a, r_s=params.r_s, n_neighbours=params.n_neighbours),
         target="heading",
         heading_loss=heading_loss,
         grouping="pooled",
         min_speed=MIN_SPEED,
         min_displacement=MIN_DISPLACEMENT,
-    ).fit_design(design)
-    names = list(model.terms_)
-    coef, identified = model.coef_[0], model.identified_[0]
-    result = {
-        "ratios": {t: (float(coef[names.index(t)]) if identified[names.index(t)] else None) for t in TERMS},
-        "identified": {t: bool(identified[names.index(t)]) for t in TERMS},
-        "n_rows": int(model.n_rows_[0]),
-    }
-    true = truth(params)
-    at_truth = np.array([1.0 if name == "inertia" else true[name] for name in names])
-    result["mean_cosine"], result["min_force"] = mean_cosine(design, coef)
-    result["mean_cosine_at_truth"], _ = mean_cosine(design, at_truth)
-    if heading_loss == "cosine":
-        if names[0] != "inertia":  # pragma: no cover - the sheep library starts with inertia
-            raise RuntimeError(f"expected inertia as the first term, got {names}")
-        again = refine_from(design, at_truth)
-        result["from_truth"] = {t: float(again[names.index(t)]) for t in TERMS}
-        result["mean_cosine_from_truth"], _ = mean_cosine(design, again)
-    return model, result
-
-
-def _design(episodes: Any, params: Any) -> Any:
-    from forcefit.library import sheep
-
-    return sheep(r_a=params.r_a, r_s=params.r_s, n_neighbours=params.n_neighbours).design(
-        episodes, "heading", reference="inertia", min_speed=MIN_SPEED, min_displacement=MIN_DISPLACEMENT
     )
 
 
-def _activity(model: Any) -> dict[str, dict[str, float]]:
-    table = model.activity_.set_index("term")
+def _objective(design: DesignMatrix, coef: np.ndarray) -> tuple[float, float]:
+    """The cosine refinement's objective at ``coef`` (the mean cosine), and the smallest predicted force."""
+    force = np.einsum("rak,k->ra", design.features, coef)
+    return 1.0 - mean_directional_error(force, design.headings), float(np.linalg.norm(force, axis=-1).min())
+
+
+def _fit(design: DesignMatrix, heading_loss: str, params: FlockParams) -> tuple[ForceModel, dict[str, Any]]:
+    """One fit of a cell: the model's ratios, the objective at the fit and at the truth.
+
+    A cosine fit is also refined from the true ratios (:func:`forcefit.model.refine_heading`, over
+    the terms the fit identified): ``from_truth`` and its objective.
+    """
+    fitted = model(params, heading_loss).fit_design(design)
+    names = list(fitted.terms_)
+    coef, identified = fitted.coef_[0], fitted.identified_[0]
+    result: dict[str, Any] = {
+        "ratios": {t: (float(coef[names.index(t)]) if identified[names.index(t)] else None) for t in TERMS},
+        "identified": {t: bool(identified[names.index(t)]) for t in TERMS},
+        "n_rows": int(fitted.n_rows_[0]),
+    }
+    true = truth(params)
+    at_truth = np.array([1.0 if name == fitted.reference else true[name] for name in names])
+    result["mean_cosine"], result["min_force"] = _objective(design, coef)
+    result["mean_cosine_at_truth"], _ = _objective(design, at_truth)
+    if heading_loss == "cosine":
+        start = np.where(identified, at_truth, coef)
+        again, _ = refine_heading(design.features, design.headings, start, names.index(fitted.reference), identified)
+        result["from_truth"] = {t: float(again[names.index(t)]) for t in TERMS}
+        result["mean_cosine_from_truth"], _ = _objective(design, again)
+    return fitted, result
+
+
+def _activity(fitted: ForceModel) -> dict[str, dict[str, float]]:
+    table = fitted.activity_.set_index("term")
     return {
         t: {"active_fraction": float(table.loc[t, "active_fraction"]), "rms": float(table.loc[t, "rms"])}
         for t in TERMS
     }
-
-
-def _cell_path(cache: Path, spec: dict[str, Any]) -> Path:
-    return cache / f"cell_n{spec['n_sheep']}_e{spec['e']:g}_r{spec['replicate']}_{digest(spec)}.json"
 
 
 def recovery_cell(spec: dict[str, Any], cache: str) -> dict[str, Any]:
@@ -406,38 +293,27 @@ def recovery_cell(spec: dict[str, Any], cache: str) -> dict[str, Any]:
         ``n_rows``), ``activity`` (per design, ``"recorded"`` and ``"dog_of_step"``: per term the
         fraction of rows in which it acts and its RMS), ``seconds`` and ``cached``.
     """
-    from dogsim.datasets import recording_to_trajectories
-    from dogsim.env import HerdingConfig
-    from dogsim.flock import FlockParams
-    from dogsim.runner import run
-
-    path = _cell_path(Path(cache), spec)
+    path = Path(cache) / f"cell_n{spec['n_sheep']}_e{spec['e']:g}_r{spec['replicate']}_{digest(spec)}.json"
     stored = read_cell(path, spec)
     if stored is not None:
         return {**stored, "cached": True}
     started = time.perf_counter()
     params = FlockParams(**spec["flock"])
     first, stop = spec["episodes"]
-    result = run(
-        "heuristic",
-        spec["n_sheep"],
-        seed=spec["seed"],
-        episodes=list(range(first, stop)),
-        config=HerdingConfig(flock=params),
-        max_steps=spec["max_steps"],
-        record=True,
+    result = run_episodes(
+        "heuristic", spec["n_sheep"], seed=spec["seed"], episodes=list(range(first, stop)),
+        config=HerdingConfig(flock=params), max_steps=spec["max_steps"], record=True,
     )
-    episodes = recording_to_trajectories(result.recording, result.episode_ids)
+    designs = {  # the recorded pairing, and the dog of frame t + 1 that the sheep's step from t answered
+        pairing: model(params).design(recording_to_trajectories(result.recording, result.episode_ids, pairing=pairing))
+        for pairing in ("state", "response")
+    }
     fits: dict[str, Any] = {}
-    activity: dict[str, Any] = {}
-    recorded = _design(episodes, params)
-    model, fits["heading"] = _fit(recorded, "cosine", params)
-    activity["recorded"] = _activity(model)
-    _, fits["perpendicular"] = _fit(recorded, "perpendicular", params)
-    # the dog of frame t + 1, the position the sheep's step t -> t + 1 responded to
-    shifted = _design(recording_to_trajectories(result.recording, result.episode_ids, pairing="response"), params)
-    model, fits["heading_dog_of_step"] = _fit(shifted, "cosine", params)
-    activity["dog_of_step"] = _activity(model)
+    fitted, fits["heading"] = _fit(designs["state"], "cosine", params)
+    activity = {"recorded": _activity(fitted)}
+    _, fits["perpendicular"] = _fit(designs["state"], "perpendicular", params)
+    fitted, fits["heading_dog_of_step"] = _fit(designs["response"], "cosine", params)
+    activity["dog_of_step"] = _activity(fitted)
     record = {
         "key": spec,
         "steps": [int(s) for s in result.steps],
@@ -448,6 +324,13 @@ def recovery_cell(spec: dict[str, Any], cache: str) -> dict[str, Any]:
     }
     write_json_atomically(path, record)
     return {**record, "cached": False}
+
+
+def sweep_points(config: SheepRecoveryConfig) -> list[tuple[str, int, float]]:
+    """``(sweep, n_sheep, e)`` of both sweeps, in the order of the tables: flock sizes, then noise."""
+    default_e = FlockParams().e
+    points = [("flock_size", int(n), default_e) for n in config.flock_sizes]
+    return points + [("noise", int(config.noise_sheep), float(e)) for e in config.noise_levels]
 
 
 def cell_specs(config: SheepRecoveryConfig) -> list[dict[str, Any]]:
@@ -463,13 +346,8 @@ def cell_specs(config: SheepRecoveryConfig) -> list[dict[str, Any]]:
     list of dict
         JSON-ready specs for :func:`recovery_cell`, the most expensive (largest flocks) first.
     """
-    from dogsim.flock import FlockParams
-
-    default_e = FlockParams().e
-    points = [(int(n), default_e) for n in config.flock_sizes]
-    points += [(int(config.noise_sheep), float(e)) for e in config.noise_levels]
     specs: dict[str, dict[str, Any]] = {}
-    for n_sheep, e in points:
+    for _, n_sheep, e in sweep_points(config):
         flock = json_ready(FlockParams(e=e).to_dict())
         for k in range(config.n_replicates):
             spec = {
@@ -489,15 +367,6 @@ def cell_specs(config: SheepRecoveryConfig) -> list[dict[str, Any]]:
 
 
 # -- tables ---------------------------------------------------------------------------------------
-def _sweep_points(config: SheepRecoveryConfig) -> list[tuple[str, int, float]]:
-    from dogsim.flock import FlockParams
-
-    default_e = FlockParams().e
-    points = [("flock_size", int(n), default_e) for n in config.flock_sizes]
-    points += [("noise", int(config.noise_sheep), float(e)) for e in config.noise_levels]
-    return points
-
-
 def cells_table(cells: list[dict[str, Any]]) -> pd.DataFrame:
     """One row per cell, fit and term: the replicate's ratio next to the truth.
 
@@ -512,12 +381,10 @@ def cells_table(cells: list[dict[str, Any]]) -> pd.DataFrame:
         Columns n_sheep, e, replicate, fit, term, ratio, truth, relative_error, identified,
         n_rows, mean_cosine (the heading objective at the fit), mean_cosine_at_truth,
         ratio_from_truth and mean_cosine_from_truth (cosine fits: the same objective maximised
-        from the true ratios, :func:`refine_from`), objective_gap (the best of those objectives
-        minus the fit's: positive when the fit stopped short of a higher point), min_force
-        (smallest predicted force over the rows at the fit), n_episodes, n_success, mean_steps.
+        from the true ratios), objective_gap (the best of those objectives minus the fit's:
+        positive when the fit stopped short of a higher point), min_force (smallest predicted
+        force over the rows at the fit), n_episodes, n_success, mean_steps.
     """
-    from dogsim.flock import FlockParams
-
     rows = []
     for cell in cells:
         spec = cell["key"]
@@ -733,12 +600,11 @@ def recovery_figure(estimates: pd.DataFrame, fits: Sequence[str] | None = None, 
     return figure
 
 
-# -- summary and report ---------------------------------------------------------------------------
 def convergence_table(cells: pd.DataFrame) -> pd.DataFrame:
     """Per cosine fit: in how many cells the refinement stopped short of a higher point.
 
     A cell's fit stalled when the same objective maximised from the true ratios
-    (:func:`refine_from`) ends more than :data:`GAP_TOLERANCE` higher than the default fit, which
+    (:func:`forcefit.model.refine_heading`) ends more than :data:`GAP_TOLERANCE` higher than the default fit, which
     starts from the linear solution.
 
     Parameters
@@ -820,9 +686,7 @@ def command(config: SheepRecoveryConfig, with_out: bool = True) -> str:
     -------
     str
     """
-    parts = ["python", "-m", "studies.sheep_recovery"]
-    if with_out:
-        parts += ["--out", str(config.out)]
+    parts = ["python", "-m", "studies.sheep_recovery", *(["--out", str(config.out)] if with_out else [])]
     parts += [
         "--sizes", *map(str, config.flock_sizes),
         "--noise", *(f"{e:g}" for e in config.noise_levels),
@@ -906,8 +770,6 @@ def _estimate_markdown(estimates: pd.DataFrame, sweep: str) -> str:
 
 def _markdown(config: SheepRecoveryConfig, cell_table: pd.DataFrame, estimates: pd.DataFrame, activity: pd.DataFrame,
               convergence: pd.DataFrame, summary: dict[str, Any], figure: str, error_figure: str) -> str:
-    from dogsim.flock import FlockParams
-
     p = FlockParams()
     true = truth(p)
     reference = summary["reference_point"]
@@ -1028,7 +890,7 @@ def _markdown(config: SheepRecoveryConfig, cell_table: pd.DataFrame, estimates: 
 
 
 # -- the study ------------------------------------------------------------------------------------
-def run(config: SheepRecoveryConfig | None = None) -> SheepRecoveryResult:
+def run(config: SheepRecoveryConfig | None = None) -> Result:
     """Run the study (see the module docstring) and write its files.
 
     Parameters
@@ -1038,20 +900,22 @@ def run(config: SheepRecoveryConfig | None = None) -> SheepRecoveryResult:
 
     Returns
     -------
-    SheepRecoveryResult
-    """
-    from dogsim.flock import FlockParams
+    Result
+        Tables ``"cells"`` (one row per cell, fit and term), ``"estimates"`` (per sweep point,
+        fit and term), ``"activity"`` (per cell and term) and ``"convergence"``; figures
+        ``"recovery"`` and ``"relative_error"``.
 
-    started = time.perf_counter()
-    config = (SheepRecoveryConfig() if config is None else config).effective()
-    out = Path(config.out)
+    Raises
+    ------
+    ValueError
+        A setting out of range (the message names it).
+    """
+    config, out, clock = start(SheepRecoveryConfig, config)
     cache = out / "cache"
     cache.mkdir(parents=True, exist_ok=True)
-    progress = Progress(STUDY, config.verbose, stream="stderr")
+    progress = Progress(config.study, config.verbose, stream="stderr")
     specs = cell_specs(config)
-    log(
-        STUDY,
-        config.verbose,
+    config.log(
         f"sizes {list(config.flock_sizes)}, noise {list(config.noise_levels)} at N={config.noise_sheep}; "
         f"{config.n_replicates} replicates x {config.n_episodes} episodes, <= {config.max_steps} steps, seed {config.seed}",
     )
@@ -1062,7 +926,7 @@ def run(config: SheepRecoveryConfig | None = None) -> SheepRecoveryResult:
         return f"N={spec['n_sheep']} e={spec['e']:g} replicate {spec['replicate']}: {values}"
 
     records_ = run_cells(
-        STUDY, recovery_cell, [(s, str(cache)) for s in specs], config.n_jobs, config.verbose,
+        config.study, recovery_cell, [(s, str(cache)) for s in specs], config.n_jobs, config.verbose,
         "simulate and fit", describe,
     )
     by_key = {digest(r["key"]): r for r in records_}
@@ -1070,25 +934,24 @@ def run(config: SheepRecoveryConfig | None = None) -> SheepRecoveryResult:
     with progress.step("tables"):
         cells = cells_table(ordered)
         activity = activity_table(ordered)
-        points = _sweep_points(config)
-        estimates = estimate_table(cells, activity, points)
+        estimates = estimate_table(cells, activity, sweep_points(config))
         convergence = convergence_table(cells)
-        cells.to_csv(out / "cells.csv", index=False)
-        convergence.to_csv(out / "convergence.csv", index=False)
-        estimates.to_csv(out / "estimates.csv", index=False)
-        activity.to_csv(out / "activity.csv", index=False)
+        tables = {"cells": cells, "estimates": estimates, "activity": activity, "convergence": convergence}
+        for name in ("cells", "convergence", "estimates", "activity"):
+            tables[name].to_csv(out / f"{name}.csv", index=False)
     with progress.step("figures"):
-        figure_path = out / "recovery.png"
-        recovery_figure(estimates).savefig(figure_path, dpi=110)
-        error_path = out / "relative_error.png"
-        recovery_figure(estimates, ["heading", "heading_dog_of_step"], relative=True).savefig(error_path, dpi=110)
+        figures = {"recovery": out / "recovery.png", "relative_error": out / "relative_error.png"}
+        recovery_figure(estimates).savefig(figures["recovery"], dpi=110)
+        recovery_figure(estimates, ["heading", "heading_dog_of_step"], relative=True).savefig(
+            figures["relative_error"], dpi=110
+        )
     default_e = FlockParams().e
     n_ref = 25 if 25 in config.flock_sizes else int(config.flock_sizes[0])
     headline = _headline(estimates, (n_ref, default_e))
     computed = [r for r in records_ if not r["cached"]]
-    settings = {k: v for k, v in asdict(config).items() if k not in ("out", "n_jobs", "verbose", "quick")}
     summary = {
-        "settings": settings,
+        # the study's own settings under "settings", as before the study contract
+        "settings": {k: v for k, v in config.record().items() if k not in ("out", "quick", "n_jobs", "verbose")},
         "fit": {"target": "heading", "reference": "inertia", "grouping": "pooled",
                 "min_speed": MIN_SPEED, "min_displacement": MIN_DISPLACEMENT, "fits": FITS},
         "flock_params": FlockParams().to_dict(),
@@ -1112,22 +975,16 @@ def run(config: SheepRecoveryConfig | None = None) -> SheepRecoveryResult:
         },
     }
     with progress.step("report"):
-        (out / "report.md").write_text(
-            _markdown(config, cells, estimates, activity, convergence, summary, figure_path.name, error_path.name)
-        )
-    seconds = time.perf_counter() - started
-    summary["seconds"] = seconds
+        (out / "report.md").write_text(_markdown(config, cells, estimates, activity, convergence, summary,
+                                                 figures["recovery"].name, figures["relative_error"].name))
+    summary["seconds"] = seconds = clock()
     write_summary(out, summary)
-    if config.verbose:
-        for fit in FITS:
-            at = headline[fit]["at_reference"]
-            text = ", ".join(f"{s} {v['mean']:.3f} ({100 * v['relative_error']:+.1f} %)" for s, v in at.items())
-            log(STUDY, True, f"N={n_ref}, e={default_e:g}, {fit}: {text}")
-    log(STUDY, config.verbose, f"done in {seconds:.1f} s; files in {out}")
-    return SheepRecoveryResult(
-        config, out, {"cells": cells, "estimates": estimates, "activity": activity, "convergence": convergence},
-        {"recovery": figure_path, "relative_error": error_path}, summary, seconds,
-    )
+    for fit in FITS:
+        at = headline[fit]["at_reference"]
+        text = ", ".join(f"{s} {v['mean']:.3f} ({100 * v['relative_error']:+.1f} %)" for s, v in at.items())
+        config.log(f"N={n_ref}, e={default_e:g}, {fit}: {text}")
+    config.log(f"done in {seconds:.1f} s; files in {out}")
+    return Result(config, out, tables, figures, summary, seconds)
 
 
 def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
@@ -1149,106 +1006,36 @@ def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
     return rows
 
 
-def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> SheepRecoveryResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "sheep_recovery"``.
-
-    Parameters
-    ----------
-    out : Path
-        Parent directory of the study's directory.
-    quick : bool, default False
-        The small version (see :class:`SheepRecoveryConfig`).
-    n_jobs : int, default 1
-    verbose : bool, default True
-
-    Returns
-    -------
-    SheepRecoveryResult
-    """
-    return run(SheepRecoveryConfig(out=Path(out) / STUDY, quick=quick, n_jobs=n_jobs, verbose=verbose))
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The command-line parser of ``python -m studies.sheep_recovery``.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-    """
-    d = SheepRecoveryConfig
-    parser = argparse.ArgumentParser(
-        prog="python -m studies.sheep_recovery",
-        description="How well forcefit recovers the Strömbom sheep's coefficient ratios from dogsim trajectories.",
-    )
-    parser.add_argument("--out", default=str(d.out), metavar="DIR")
-    parser.add_argument("--quick", action="store_true", help="a small version (about half a minute)")
-    parser.add_argument("--sizes", type=int, nargs="+", default=list(d.flock_sizes), metavar="N")
-    parser.add_argument("--noise", type=float, nargs="*", default=list(d.noise_levels), metavar="E")
-    parser.add_argument("--noise-sheep", type=int, default=d.noise_sheep, metavar="N")
-    parser.add_argument("--replicates", type=int, default=d.n_replicates)
-    parser.add_argument("--episodes", type=int, default=d.n_episodes, help="episodes per replicate")
-    parser.add_argument("--max-steps", type=int, default=d.max_steps)
-    parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--n-jobs", type=int, default=d.n_jobs)
-    parser.add_argument("--quiet", action="store_true", help="do not report progress")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point.
-
-    Parameters
-    ----------
-    argv : sequence of str, optional
-        The arguments (default ``sys.argv[1:]``).
-
-    Returns
-    -------
-    int
-        The exit status: 0, or 2 on refused settings.
-    """
-    args = build_parser().parse_args(argv)
-    config = SheepRecoveryConfig(
-        out=args.out,
-        flock_sizes=tuple(args.sizes),
-        noise_levels=tuple(args.noise),
-        noise_sheep=args.noise_sheep,
-        n_replicates=args.replicates,
-        n_episodes=args.episodes,
-        max_steps=args.max_steps,
-        seed=args.seed,
-        n_jobs=args.n_jobs,
-        quick=args.quick,
-        verbose=not args.quiet,
-    )
-    try:
-        run(config)
-    except ValueError as error:
-        print(f"studies.sheep_recovery: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+#: the study's definition: its command line and ``python -m studies reproduce`` entry
+STUDY = StudyDefinition(
+    SheepRecoveryConfig, run, headline_rows,
+    description="How well forcefit recovers the Strömbom sheep's coefficient ratios from dogsim trajectories.",
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
 
 
 __all__ = [
     "FITS",
+    "STUDY",
     "TERMS",
     "THESIS",
     "SheepRecoveryConfig",
     "SheepRecoveryResult",
     "activity_table",
-    "build_parser",
     "cell_specs",
     "cells_table",
     "command",
     "convergence_table",
     "estimate_table",
+    "headline_rows",
     "main",
-    "mean_cosine",
+    "model",
     "recovery_cell",
     "recovery_figure",
-    "refine_from",
     "reproduce",
     "run",
+    "sweep_points",
     "truth",
 ]
 

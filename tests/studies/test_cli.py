@@ -32,6 +32,10 @@ BEFORE = {
     "model_selection": [
         "--out DIR", "--quick", "--seed SEED", "--n-jobs N_JOBS", "--no-harem", "--no-sheep", "--fresh", "--quiet",
     ],
+    "sheep_recovery": [
+        "--out DIR", "--quick", "--sizes N [N ...]", "--noise [E ...]", "--noise-sheep N", "--replicates REPLICATES",
+        "--episodes EPISODES", "--max-steps MAX_STEPS", "--seed SEED", "--n-jobs N_JOBS", "--quiet",
+    ],
     "harem": [
         "--data FILE.csv", "--out DIR", "--width BL", "--lowpass HZ", "--fps FPS", "--seed SEED", "--quick",
         "--instance-variation SD", "--linkage {single,complete,average,weighted,ward}", "--no-one-mode", "--quiet",
@@ -53,6 +57,7 @@ ADDED = {
         "--data FILE.csv", "--fps FPS", "--alphas ALPHA [ALPHA ...]", "--radii BL [BL ...]",
         "--sheep-radii M [M ...]", "--sheep-dog-radii M [M ...]", "--candidates NAME [NAME ...]",
     ],
+    "sheep_recovery": [],
     "harem": ["--n-jobs N_JOBS"],
     "ablation": [
         "--data FILE.csv", "--fps FPS", "--n-boot-coefficients N_BOOT_COEFFICIENTS", "--confidence CONFIDENCE",
@@ -68,6 +73,9 @@ DEFAULTS = {
     "time_varying": dict(out="results/time_varying", quick=False, seeds=tuple(range(10)), n_jobs=1, verbose=True),
     "model_selection": dict(out="results/model_selection", quick=False, seed=0, n_jobs=1, harem=True, sheep=True,
                             cache=True, verbose=True),
+    "sheep_recovery": dict(out="results/sheep_recovery", quick=False, flock_sizes=(5, 25, 50, 100),
+                           noise_levels=(0.1, 0.3, 0.6, 1.0), noise_sheep=25, n_replicates=5, n_episodes=4,
+                           max_steps=250, seed=0, n_jobs=1, verbose=True),
     "harem": dict(data=None, out="results/harem", width=1.0, lowpass=None, fps=None, seed=0, quick=False,
                   instance_variation=0.0, linkage="average", one_mode=True, verbose=True),
     "ablation": dict(out="results/ablation", quick=False, seed=0, n_jobs=1, n_boot=None, harem=True, sheep=True,
@@ -94,6 +102,12 @@ GIVEN = {
         "--out d --quick --seed 3 --n-jobs 2 --no-harem --no-sheep --fresh --quiet",
         dict(out="d", quick=True, seed=3, n_jobs=2, harem=False, sheep=False, cache=False, verbose=False),
     ),
+    "sheep_recovery": (
+        "--out d --quick --sizes 3 4 --noise 0.2 --noise-sheep 7 --replicates 2 --episodes 3 --max-steps 9 --seed 1 "
+        "--n-jobs 2 --quiet",
+        dict(out="d", quick=True, flock_sizes=(3, 4), noise_levels=(0.2,), noise_sheep=7, n_replicates=2, n_episodes=3,
+             max_steps=9, seed=1, n_jobs=2, verbose=False),
+    ),
     "harem": (
         "--data h.csv --out d --width 0 --lowpass 5 --fps 25 --seed 2 --quick --instance-variation 0.3 "
         "--linkage ward --no-one-mode --quiet",
@@ -112,6 +126,7 @@ REFUSED = {
     "nonlinear": ("--starts 0", "starts must be a positive integer, got 0"),
     "time_varying": ("--seeds -1", "seeds must be a non-empty sequence of non-negative integers, got (-1,)"),
     "model_selection": ("--n-jobs 0", "n_jobs must be a non-zero integer, got 0"),
+    "sheep_recovery": ("--replicates 1", "n_replicates must be an integer >= 2, got 1"),
     "harem": ("--lowpass 0", "lowpass must be None or a positive number, got 0.0"),
     "ablation": ("--n-boot 0", "n_boot must be None or a positive integer, got 0"),
 }

@@ -1,6 +1,7 @@
 """The sheep-coefficient recovery study: a known answer, worker-independence, the cache, refusals."""
 
 import json
+from pathlib import Path
 
 import matplotlib
 
@@ -114,20 +115,24 @@ def test_a_doctored_cache_file_is_read_back(first, tmp_path):
     assert (doctored["ratio"] == 7.0).all()
 
 
-def test_refine_from_is_forcefits_cosine_refinement():
+def test_the_from_truth_refinement_is_the_models_own():
     from dogsim.datasets import herding_trajectories
-    from forcefit.library import sheep
-    from forcefit.model import ForceModel
+    from dogsim.flock import FlockParams
+    from forcefit.model import refine_heading
 
     episodes = herding_trajectories(n_sheep=10, n_episodes=2, max_steps=80, seed=3)
-    settings = dict(library=sheep(), target="heading", grouping="pooled", min_speed=0.5, min_displacement=0.0)
-    design = ForceModel(**settings).design(episodes)
-    linear = ForceModel(heading_loss="perpendicular", **settings).fit_design(design).coef_[0]
-    cosine = ForceModel(**settings).fit_design(design).coef_[0]
-    # from the linear solution, the study's refinement retraces forcefit's
-    assert np.allclose(sheep_recovery.refine_from(design, linear), cosine, rtol=1e-6, atol=1e-9)
-    value, smallest = sheep_recovery.mean_cosine(design, cosine)
-    assert value >= sheep_recovery.mean_cosine(design, linear)[0] and 0 < value <= 1 and smallest >= 0
+    params = FlockParams()
+    design = sheep_recovery.model(params).design(episodes)
+    linear = sheep_recovery.model(params, "perpendicular").fit_design(design)
+    cosine, result = sheep_recovery._fit(design, "cosine", params)
+    # refine_heading over the identified terms, from the linear solution, retraces the model's fit
+    again, _ = refine_heading(design.features, design.headings, linear.coef_[0], 0, cosine.identified_[0])
+    assert np.allclose(again, cosine.coef_[0], rtol=1e-6, atol=1e-9)
+    # the objective: the cosine fit's is above the linear fit's, and no lower than at the truth by much
+    _, perpendicular = sheep_recovery._fit(design, "perpendicular", params)
+    assert 0 < perpendicular["mean_cosine"] <= result["mean_cosine"] <= 1 and result["min_force"] >= 0
+    assert set(result["from_truth"]) == set(sheep_recovery.TERMS) and "from_truth" not in perpendicular
+    assert result["mean_cosine_from_truth"] >= result["mean_cosine_at_truth"]
 
 
 @pytest.mark.parametrize(
@@ -156,17 +161,24 @@ def test_main_refuses_bad_settings(tmp_path, capsys):
     assert "n_replicates must be an integer >= 2" in capsys.readouterr().err
 
 
-def test_reproduce_runs_into_its_own_directory(tmp_path, monkeypatch):
+def test_reproduce_runs_into_its_own_directory(tmp_path):
+    from dataclasses import replace
+
     seen = {}
-
-    def fake_run(config):
-        seen["config"] = config
-        return "result"
-
-    monkeypatch.setattr(sheep_recovery, "run", fake_run)
-    assert sheep_recovery.reproduce(tmp_path, quick=True, n_jobs=2, verbose=False) == "result"
+    study = replace(sheep_recovery.STUDY, run=lambda config: seen.setdefault("config", config))
+    study.reproduce(tmp_path, quick=True, n_jobs=2, verbose=False)
     config = seen["config"]
-    assert config.out == tmp_path / "sheep_recovery" and config.quick and config.n_jobs == 2
-    assert not config.verbose
+    assert Path(config.out) == tmp_path / "sheep_recovery" and config.quick and config.n_jobs == 2
+    assert not config.verbose and sheep_recovery.reproduce == sheep_recovery.STUDY.reproduce
     quick = config.effective()
     assert quick.n_replicates == 3 and quick.flock_sizes == (10, 25, 50) and not quick.quick
+    assert (quick.noise_levels, quick.n_episodes, quick.max_steps) == ((0.1, 0.3, 1.0), 2, 150)
+    # a setting given beside --quick is kept
+    assert SheepRecoveryConfig(quick=True, flock_sizes=(5,)).effective().flock_sizes == (5,)
+
+
+def test_the_command_line_takes_an_empty_noise_sweep():
+    parser = sheep_recovery.STUDY.parser()
+    assert parser.parse_args(["--noise"]).noise_levels == []
+    assert sheep_recovery.command(SheepRecoveryConfig(noise_levels=()), with_out=False).endswith(
+        "--sizes 5 25 50 100 --noise --noise-sheep 25 --replicates 5 --episodes 4 --max-steps 250 --seed 0")
