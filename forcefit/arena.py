@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any, Literal
 
 import numpy as np
@@ -28,7 +29,8 @@ from scipy.spatial import ConvexHull, QhullError
 
 from forcefit._typing import FloatArray
 from forcefit.data import Trajectories, TrajectorySet
-from forcefit.terms import ForceTerm, Scene, _positive, unit_vectors, zone_gate
+from forcefit.geometry import Geometry, Vector
+from forcefit.terms import ForceTerm, _positive
 
 Shape = Literal["auto", "circle", "rectangle"]
 
@@ -134,18 +136,14 @@ class CircularWall(ForceTerm):
         _positive(self.arena_radius, "CircularWall arena_radius")
         _check_wall(self)
 
-    def compute(self, scene: Scene) -> FloatArray:
-        """The push of shape (n_batch, n_agents, 2)."""
-        offset = scene.positions - np.array([self.centre_x, self.centre_y])  # (n_batch, n, 2)
-        inward = unit_vectors(-offset)
-        weight = zone_gate(
-            self.arena_radius - np.linalg.norm(offset, axis=-1), self.distance, self.width
-        )
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        offset = g.positions - (float(self.centre_x), float(self.centre_y))
+        inward = g.unit(-offset)
+        weight = g.gate(float(self.arena_radius) - g.norm(offset), p.distance, float(self.width))
         if self.approach:
-            heading = unit_vectors(scene.require("previous_velocity", self.name))
-            weight = weight * np.maximum(0.0, -np.sum(heading * inward, axis=-1))
-        feature = weight[..., None] * inward
-        return np.where(scene.present[..., None], feature, np.nan)  # absent: NaN
+            heading = g.unit(g.previous_velocity)
+            weight = weight * g.maximum(0.0, -g.dot(heading, inward))
+        return weight * inward
 
 
 class RectangularWall(ForceTerm):
@@ -219,20 +217,22 @@ class RectangularWall(ForceTerm):
                 )
         _check_wall(self)
 
-    def compute(self, scene: Scene) -> FloatArray:
-        """The push of shape (n_batch, n_agents, 2)."""
-        x, y = scene.positions[..., 0], scene.positions[..., 1]
-        to_walls = np.stack(
-            [x - self.x_min, self.x_max - x, y - self.y_min, self.y_max - y], axis=-1
-        )  # (n_batch, n, 4)
-        normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # inward
-        weight = zone_gate(to_walls, self.distance, self.width)
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        x, y = g.positions.x, g.positions.y
+        width = float(self.width)
+        # the four walls' zone weights; their inward normals are +x, -x, +y, -y
+        left = g.gate(x - float(self.x_min), p.distance, width)
+        right = g.gate(float(self.x_max) - x, p.distance, width)
+        bottom = g.gate(y - float(self.y_min), p.distance, width)
+        top = g.gate(float(self.y_max) - y, p.distance, width)
         if self.approach:
-            heading = unit_vectors(scene.require("previous_velocity", self.name))
-            weight = weight * np.maximum(0.0, -heading @ normals.T)
-        push = weight @ normals  # (n_batch, n, 2)
-        feature = push / np.maximum(1.0, np.linalg.norm(push, axis=-1, keepdims=True))
-        return np.where(scene.present[..., None], feature, np.nan)  # absent: NaN
+            heading = g.unit(g.previous_velocity)
+            left = left * g.maximum(0.0, -heading.x)
+            right = right * g.maximum(0.0, heading.x)
+            bottom = bottom * g.maximum(0.0, -heading.y)
+            top = top * g.maximum(0.0, heading.y)
+        push = g.vector(left - right, bottom - top)
+        return push / g.maximum(1.0, g.norm(push))
 
 
 # -- the arena ------------------------------------------------------------------------------------

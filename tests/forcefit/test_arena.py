@@ -17,6 +17,7 @@ from forcefit.arena import (
 )
 from forcefit.data import TrajectorySet, from_arrays
 from forcefit.library import ForceLibrary
+from forcefit.nonlinear import library_radii, radii_design, rollout_features, with_radii
 from forcefit.terms import ForceTerm, Inertia, Scene
 
 SQRT_HALF = np.sqrt(0.5)
@@ -168,3 +169,29 @@ def test_wall_terms_are_force_terms_with_a_radius_and_checked_parameters():
         CircularWall(centre_x=np.inf)
     with pytest.raises(ValueError, match="the term 'wall' needs the scene's previous_velocity"):
         CircularWall()(Scene(np.zeros((1, 1, 2))))
+
+
+# -- one formula: the walls in the radius fit and in the rollouts of trajectory matching ---------
+
+
+@pytest.mark.parametrize(
+    "wall",
+    [
+        CircularWall(centre_x=0.5, centre_y=-0.5, arena_radius=9.0, distance=2.0, width=1.0),
+        RectangularWall(x_min=-9.0, x_max=8.0, y_min=-8.0, y_max=9.0, distance=2.0, width=1.0),
+        CircularWall(arena_radius=9.0, distance=2.0, width=1.0, approach=False),
+    ],
+)
+def test_the_walls_formula_is_the_same_in_numpy_and_casadi(wall):
+    rng = np.random.default_rng(3)
+    positions = np.cumsum(rng.normal(0.0, 0.3, (80, 5, 2)), axis=0)
+    positions = 8.0 * np.tanh(positions / 8.0)  # inside the tank, often near its walls
+    library = ForceLibrary([Inertia(), wall])
+    assert library_radii(library) == {"wall__distance": 2.0}
+    data = from_arrays(positions, fps=10.0)
+    moved = {"wall__distance": 2.7}
+    np.testing.assert_allclose(
+        radii_design(data, library, moved).X, with_radii(library, moved).design(data).X, rtol=0, atol=1e-12
+    )
+    scene = Scene(positions[1:], np.diff(positions, axis=0))
+    np.testing.assert_allclose(rollout_features(scene, library), library.compute(scene), rtol=0, atol=1e-12)
