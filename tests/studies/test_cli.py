@@ -127,6 +127,7 @@ REFUSED = {
     "time_varying": ("--seeds -1", "seeds must be a non-empty sequence of non-negative integers, got (-1,)"),
     "model_selection": ("--n-jobs 0", "n_jobs must be a non-zero integer, got 0"),
     "sheep_recovery": ("--replicates 1", "n_replicates must be an integer >= 2, got 1"),
+    "performance": ("report --sim-runs 0", "sim_runs must be a positive integer, got 0"),
     "harem": ("--lowpass 0", "lowpass must be None or a positive number, got 0.0"),
     "ablation": ("--n-boot 0", "n_boot must be None or a positive integer, got 0"),
 }
@@ -193,3 +194,65 @@ def test_the_benchmark_options_of_time_varying():
         as_json=False, frames=10_000, terms=6, runs=3, seed=0, methods=("clarabel", "cvxpy"), penalties=("tv", "l2"))
     with pytest.raises(SystemExit):
         parser.parse_args(["--methods", "scipy"])
+
+
+#: the studies whose command line is subcommands (:class:`studies._common.Commands`): per
+#: subcommand, its options before the conversion, the ones added, its defaults then, and every
+#: old option given with the settings it made
+COMMANDS = {
+    "performance": {
+        "sim": (["--sizes N [N ...]", "--episodes EPISODES", "--steps STEPS", "--runs RUNS", "--json",
+                 "--blas-threads BLAS_THREADS"], [],
+                dict(sizes=(25, 100, 400, 1000), episodes=125, steps=100, runs=3, as_json=False, blas_threads=1),
+                ("--sizes 4 8 --episodes 2 --steps 3 --runs 1 --json --blas-threads 0",
+                 dict(sizes=(4, 8), episodes=2, steps=3, runs=1, as_json=True, blas_threads=0))),
+        "fit": (["--runs RUNS", "--tv-frames TV_FRAMES", "--no-time-varying", "--json", "--blas-threads BLAS_THREADS"],
+                [], dict(runs=7, tv_frames=10_000, time_varying=True, as_json=False, blas_threads=1),
+                ("--runs 2 --tv-frames 40 --no-time-varying --json --blas-threads 2",
+                 dict(runs=2, tv_frames=40, time_varying=False, as_json=True, blas_threads=2))),
+        "bc": (["--encodings ENCODINGS [ENCODINGS ...]", "--sheep SHEEP", "--demos DEMOS", "--episodes EPISODES",
+                "--epochs EPOCHS", "--json", "--blas-threads BLAS_THREADS"], [],
+               dict(encodings=("thesis", "relative"), sheep=25, demos=125, episodes=125, epochs=None, as_json=False,
+                    blas_threads=1),
+               ("--encodings relative --sheep 5 --demos 2 --episodes 3 --epochs 4 --json --blas-threads 0",
+                dict(encodings=("relative",), sheep=5, demos=2, episodes=3, epochs=4, as_json=True, blas_threads=0))),
+        "all": (["--json", "--blas-threads BLAS_THREADS"], [], dict(as_json=False, blas_threads=1),
+                ("--json --blas-threads 3", dict(as_json=True, blas_threads=3))),
+        "report": (["--out DIR", "--quick", "--quiet"],
+                   ["--benchmarks {sim,fit,tv,bc} [{sim,fit,tv,bc} ...]", "--sim-sizes N [N ...]",
+                    "--sim-episodes SIM_EPISODES", "--sim-steps SIM_STEPS", "--sim-runs SIM_RUNS", "--fit-runs FIT_RUNS",
+                    "--tv-frames TV_FRAMES", "--tv-runs TV_RUNS", "--bc-encodings [BC_ENCODINGS ...]",
+                    "--bc-sheep BC_SHEEP", "--bc-demos BC_DEMOS", "--bc-eval-episodes BC_EVAL_EPISODES",
+                    "--bc-epochs BC_EPOCHS", "--bc-max-steps BC_MAX_STEPS", "--n-jobs N_JOBS"],
+                   dict(out="results/performance", quick=False, verbose=True),
+                   ("--out d --quick --quiet", dict(out="d", quick=True, verbose=False))),
+    },
+}
+
+
+def subcommands(name: str) -> dict[str, argparse.ArgumentParser]:
+    """The subcommands of a study's command line, by name, in the order of its ``--help``."""
+    [action] = [a for a in study(name).parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(action.choices)
+
+
+def settings_of(name: str, command: str) -> type:
+    definition = study(name)
+    return definition.config if command == definition.commands.study else next(
+        mode.settings for mode in definition.modes if mode.name == command)
+
+
+@pytest.mark.parametrize(("name", "command"), [(n, c) for n, commands in COMMANDS.items() for c in commands])
+def test_every_subcommand_takes_its_options_of_before_and_the_added_ones(name, command):
+    assert list(subcommands(name)) == list(COMMANDS[name])
+    before, added, defaults, (argv, expected) = COMMANDS[name][command]
+    parser = subcommands(name)[command]
+    options = usage(parser)
+    assert [o for o in before if o not in options] == []
+    assert sorted(set(options) - set(before)) == sorted(added) and len(options) == len(set(options))
+    cls = settings_of(name, command)
+    empty = from_arguments(cls, parser.parse_args([]))
+    assert {k: getattr(empty, k) for k in defaults} == defaults and empty == cls()
+    given = from_arguments(cls, parser.parse_args(argv.split()))
+    assert {k: getattr(given, k) for k in expected} == expected
+

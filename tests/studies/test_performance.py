@@ -7,7 +7,7 @@ import copy
 import json
 import math
 import shutil
-from functools import partial
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
@@ -200,9 +200,20 @@ def test_a_killed_run_resumes_from_the_finished_cells(copy_of, counted):
     assert bc.is_file() and json.loads(sim.read_text())["key"]["n_sheep"] == 4
 
 
-def test_the_report_command_runs_the_selected_benchmarks(copy_of, counted, monkeypatch, capsys):
-    monkeypatch.setattr(performance, "PerformanceConfig", partial(PerformanceConfig, **{**TINY, "benchmarks": ("sim",)}))
-    assert performance.main(["report", "--out", str(copy_of), "--quiet"]) == 0
+def command_line(changes):
+    """The options of ``report`` that give the settings ``changes`` (TINY's, say)."""
+    argv = []
+    for name, value in changes.items():
+        if name == "verbose":
+            argv += [] if value else ["--quiet"]
+        else:
+            argv += [f"--{name.replace('_', '-')}", *map(str, value if isinstance(value, tuple) else (value,))]
+    return argv
+
+
+def test_the_report_command_runs_the_selected_benchmarks(copy_of, counted, capsys):
+    argv = ["report", "--out", str(copy_of), *command_line({**TINY, "benchmarks": ("sim",)})]
+    assert performance.main(argv) == 0
     assert sum(counted.values()) == 0  # the cells of the first run
     assert "simulator throughput at N = 100" in capsys.readouterr().out
     summary = read(copy_of, "summary.json")
@@ -211,14 +222,15 @@ def test_the_report_command_runs_the_selected_benchmarks(copy_of, counted, monke
     assert list(read(copy_of, "run.json")["cached"]) == ["sim-n4", "sim-n8"]
 
 
-def test_reproduce_runs_into_its_subdirectory(monkeypatch, tmp_path):
+def test_reproduce_runs_into_its_subdirectory(tmp_path):
     seen = []
-    monkeypatch.setattr(performance, "run", lambda config: seen.append(config) or config)
-    performance.reproduce(tmp_path, quick=True, n_jobs=2, verbose=False)
+    replace(performance.STUDY, run=seen.append).reproduce(tmp_path, quick=True, n_jobs=2, verbose=False)
     [config] = seen
     assert Path(config.out) == tmp_path / "performance" and config.quick and not config.verbose
-    with pytest.raises(ValueError, match="n_jobs"):
+    assert performance.reproduce == performance.STUDY.reproduce
+    with pytest.raises(ValueError, match="n_jobs must be a non-zero integer, got 0"):
         performance.reproduce(tmp_path, n_jobs=0)
+    assert not (tmp_path / "performance").exists()
 
 
 def test_quick_mode_keeps_the_target_sizes_that_are_cheap():
@@ -226,13 +238,14 @@ def test_quick_mode_keeps_the_target_sizes_that_are_cheap():
     assert quick.sim_sizes == (25, 100) and quick.sim_episodes == 125 and quick.sim_steps == 100
     assert quick.tv_frames == 10_000 and quick.tv_runs == 1 and quick.fit_runs == 1
     assert quick.bc_encodings == ("thesis",) and (quick.bc_demos, quick.bc_eval_episodes, quick.bc_epochs) == (5, 10, 5)
-    assert quick.effective() == quick
+    assert quick.effective() == quick and quick.quick
     assert PerformanceConfig(quick=True, sim_sizes=(400, 1000)).effective().sim_sizes == (400,)
+    assert PerformanceConfig(quick=True, bc_epochs=3).effective().bc_epochs == 3
 
 
 def test_full_mode_uses_the_benchmarks_defaults():
     full = PerformanceConfig().effective()
-    parser = performance.build_parser()
+    parser = performance.STUDY.parser()
     sim = parser.parse_args(["sim"])
     assert full.sim_sizes == tuple(sim.sizes) and full.sim_episodes == sim.episodes
     assert (full.sim_steps, full.sim_runs) == (sim.steps, sim.runs)
@@ -272,10 +285,25 @@ def test_bad_settings_are_refused_by_name(changes, name, tmp_path):
     assert not (tmp_path / "summary.json").exists()
 
 
-def test_the_report_subcommand_refuses_bad_input_with_status_2(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(performance, "PerformanceConfig", partial(PerformanceConfig, sim_runs=0))
-    assert performance.main(["report", "--out", str(tmp_path), "--quiet"]) == 2
-    assert "sim_runs" in capsys.readouterr().err
+def test_the_report_subcommand_refuses_bad_input_with_status_2(tmp_path, capsys):
+    assert performance.main(["report", "--out", str(tmp_path), "--quiet", "--sim-runs", "0"]) == 2
+    assert "studies.performance: error: sim_runs must be a positive integer, got 0" in capsys.readouterr().err
+    assert not tmp_path.joinpath("summary.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        ("sim --episodes 0", "episodes must be a positive integer, got 0"),
+        ("sim --sizes 4 0", "sizes must be a non-empty sequence of positive integers, got (4, 0)"),
+        ("fit --tv-frames 10", "tv_frames must be an integer >= 20, got 10"),
+        ("bc --encodings braille", "encodings must be a sequence of encoding names, got ('braille',)"),
+        ("all --blas-threads -1", "blas_threads must be a non-negative integer, got -1"),
+    ],
+)
+def test_the_benchmark_commands_refuse_bad_settings_before_they_run(argv, message, capsys):
+    assert performance.main(argv.split()) == 2
+    assert f"studies.performance: error: {message}" in capsys.readouterr().err
 
 
 def test_the_benchmark_commands_still_print_their_json(capsys):
@@ -286,11 +314,29 @@ def test_the_benchmark_commands_still_print_their_json(capsys):
     assert result["threads"]["blas_threads_limit"] == 1
 
 
+def test_the_benchmark_commands_print_their_tables_and_all_runs_every_one(capsys, monkeypatch):
+    from studies.performance import benchmarks
+
+    argv = ["sim", "--sizes", "4", "--episodes", "2", "--steps", "3", "--runs", "1"]
+    assert performance.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "sheep-steps/s" in out and "cost per step grows as N^" in out and "threads: BLAS limit 1" in out
+    seen = {}
+    fakes = {name: benchmarks.Benchmark(b.settings, lambda s, name=name: seen.setdefault(name, s) and {"ran": name},
+                                        lambda result: f"table of {result['ran']}")
+             for name, b in benchmarks.BENCHMARKS.items()}
+    monkeypatch.setattr(benchmarks, "BENCHMARKS", fakes)
+    assert performance.main(["all", "--json", "--blas-threads", "0"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert set(printed) == {"sim", "fit", "bc"} and printed["fit"]["threads"]["blas_threads_limit"] is None
+    assert seen == {name: b.settings(as_json=True, blas_threads=1) for name, b in fakes.items()}
+
+
 def test_the_slopes_and_verdicts():
-    assert performance._loglog_slope([10, 100], [1.0, 10.0]) == pytest.approx(1.0)
-    assert math.isnan(performance._loglog_slope([10], [1.0]))
-    assert math.isnan(performance._n_log_n_exponent([1, 10]))
-    assert performance._n_log_n_exponent([25, 1000]) > 1
+    assert performance.loglog_slope([10, 100], [1.0, 10.0]) == pytest.approx(1.0)
+    assert math.isnan(performance.loglog_slope([10], [1.0]))
+    assert math.isnan(performance.n_log_n_exponent([1, 10]))
+    assert performance.n_log_n_exponent([25, 1000]) > 1
     assert performance._verdict(None, 1.5, "<=") == "not run"
     assert performance._verdict(1.5, 1.5, "<=") == "MET" and performance._verdict(1.6, 1.5, "<=") == "MISSED"
     assert performance._verdict(1e6, 1e6, ">=") == "MET" and performance._verdict(9e5, 1e6, ">=") == "MISSED"
