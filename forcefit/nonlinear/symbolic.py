@@ -121,6 +121,7 @@ class PairField:
             return PairField(self.n, {k: op(a[k], b[k]) for k in a}, None)
         if isinstance(other, Vector):
             return NotImplemented
+        _check_constant(other)
         parity = parity_of(self.parity, 0) if self.parity is not None else None
         values = self.values if parity is not None else self.ordered()
         if reflected:
@@ -166,6 +167,19 @@ class PairField:
         return PairField(self.n, {k: -v for k, v in self.values.items()}, self.parity)
 
 
+def _check_constant(value: Any) -> None:
+    """A number or a 1 x 1 expression: the same for every pair (a per-agent column is not)."""
+    if isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool):
+        return
+    if isinstance(value, ca.SX | ca.MX | ca.DM) and value.shape == (1, 1):
+        return
+    raise TypeError(
+        "a pair quantity combines with pair quantities and numbers only, got "
+        f"{type(value).__name__} of shape {getattr(value, 'shape', '?')} (sum pair values over the "
+        "neighbours with nb.sum before combining them with per-agent quantities)"
+    )
+
+
 def _column(values: list[Any]) -> Any:
     return ca.vertcat(*[v if isinstance(v, ca.SX) else ca.SX(v) for v in values])
 
@@ -176,6 +190,9 @@ def _elementwise(function: Any, *args: Any) -> Any:
     if not fields:
         return function(*args)
     n = fields[0].n
+    for a in args:
+        if not isinstance(a, PairField):
+            _check_constant(a)
     ordered = [a.ordered() if isinstance(a, PairField) else None for a in args]
     keys = next(o for o in ordered if o is not None)
     return PairField(
