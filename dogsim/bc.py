@@ -30,7 +30,6 @@ measured by ``python -m studies.bc_learning_curve`` and ``python -m studies.bc_g
 from __future__ import annotations
 
 import math
-import numbers
 import os
 import sys
 import time
@@ -49,7 +48,19 @@ from sklearn.preprocessing import StandardScaler
 from dogsim._typing import Actions, IntArray, Observations
 from dogsim.demos import STOPPED_CHOICES, Demonstrations, collect_demonstrations, label_states
 from dogsim.encodings import get_encoding
-from dogsim.env import HerdingConfig, HerdingState, check_count, check_seed
+from dogsim.env import HerdingConfig, HerdingState
+from forcefit.validation import (
+    Check,
+    non_negative_int,
+    non_negative_number,
+    number,
+    one_of,
+    optional,
+    positive_int,
+    positive_number,
+    probability,
+    sequence_of,
+)
 
 #: the eight classes: indices into :data:`dogsim.env.ACTION_VECTORS`
 CLASSES: IntArray = np.arange(8)
@@ -87,19 +98,15 @@ def _prime_blas() -> None:
         _BLAS_PRIMED = True
 
 
-def _positive_int(value: object, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def _positive_float(value: object, name: str, *, allow_zero: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value)):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    if float(value) < 0 or (float(value) == 0 and not allow_zero):
-        bound = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{name} must be {bound}, got {value!r}")
-    return float(value)
+#: a network's hidden layers, widest first (``BCPolicy.hidden_layer_sizes``)
+_layer_sizes = sequence_of(positive_int)
+#: a fraction held out for early stopping
+_fraction = number(0, 1, low_open=True, high_open=True)
+#: DAgger's probability that the expert drives: one for every round, or one per round
+_betas = Check(
+    "a probability in [0, 1] or a sequence of them, one per round",
+    lambda v: probability.accepts(v) or sequence_of(probability, empty=True).accepts(v),
+)
 
 
 class BCPolicy(ClassifierMixin, BaseEstimator):
@@ -205,29 +212,21 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
     # -- validation -----------------------------------------------------------------------------
     def _check_params(self) -> None:
         get_encoding(self.encoding)
-        sizes = self.hidden_layer_sizes
-        if (
-            not isinstance(sizes, tuple | list)
-            or not sizes
-            or any(isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 1 for s in sizes)
-        ):
-            raise ValueError(f"hidden_layer_sizes must be a non-empty tuple of positive integers, got {sizes!r}")
+        _layer_sizes(self.hidden_layer_sizes, "hidden_layer_sizes")
         if self.solver not in ("adam", "sgd"):
             raise ValueError(f"solver must be 'adam' or 'sgd' (trained epoch by epoch), got {self.solver!r}")
-        _positive_float(self.alpha, "alpha", allow_zero=True)
-        _positive_int(self.batch_size, "batch_size")
-        _positive_float(self.learning_rate_init, "learning_rate_init")
+        non_negative_number(self.alpha, "alpha")
+        positive_int(self.batch_size, "batch_size")
+        positive_number(self.learning_rate_init, "learning_rate_init")
         if self.max_iter is not None:
-            _positive_int(self.max_iter, "max_iter")
-        _positive_int(self.n_iter_no_change, "n_iter_no_change")
-        _positive_float(self.tol, "tol", allow_zero=True)
-        fraction = self.validation_fraction
-        if isinstance(fraction, bool) or not isinstance(fraction, numbers.Real) or not 0.0 < float(fraction) < 1.0:
-            raise ValueError(f"validation_fraction must be a number in (0, 1), got {fraction!r}")
+            positive_int(self.max_iter, "max_iter")
+        positive_int(self.n_iter_no_change, "n_iter_no_change")
+        non_negative_number(self.tol, "tol")
+        _fraction(self.validation_fraction, "validation_fraction")
         if self.dtype not in _DTYPES:
             raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
         if self.random_state is not None:
-            check_seed(self.random_state, "random_state")
+            non_negative_int(self.random_state, "random_state")
 
     def _check_observations(self, X: Any, name: str = "X") -> np.ndarray:
         width = get_encoding(self.encoding).n_features
@@ -469,17 +468,12 @@ class DAggerResult:
 
 
 def _beta_schedule(beta: float | Sequence[float], rounds: int) -> list[float]:
-    if isinstance(beta, numbers.Real) and not isinstance(beta, bool):
-        values = [float(beta)] * rounds
-    else:
-        try:
-            values = [float(b) for b in beta]  # type: ignore[union-attr]
-        except TypeError:
-            raise ValueError(f"beta must be a number or one number per round, got {beta!r}") from None
-        if len(values) != rounds:
-            raise ValueError(f"beta must hold one value per round ({rounds}), got {len(values)}")
-    if any(not 0.0 <= b <= 1.0 for b in values):
-        raise ValueError(f"beta must lie in [0, 1], got {beta!r}")
+    _betas(beta, "beta")
+    if probability.accepts(beta):
+        return [probability(beta, "beta")] * rounds
+    values = [float(b) for b in beta]  # type: ignore[union-attr]
+    if len(values) != rounds:
+        raise ValueError(f"beta must hold one value per round ({rounds}), got {len(values)}")
     return values
 
 
@@ -547,17 +541,17 @@ def dagger(
         raise TypeError(f"policy must be a BCPolicy, got {type(policy).__name__}")
     if not isinstance(demonstrations, Demonstrations):
         raise TypeError(f"demonstrations must be a Demonstrations, got {type(demonstrations).__name__}")
-    rounds = check_count(rounds, "rounds", minimum=0)
-    episodes_per_round = check_count(episodes_per_round, "episodes_per_round")
-    epochs = check_count(epochs, "epochs")
-    seed = check_seed(seed)
+    rounds = non_negative_int(rounds, "rounds")
+    episodes_per_round = positive_int(episodes_per_round, "episodes_per_round")
+    epochs = positive_int(epochs, "epochs")
+    seed = non_negative_int(seed, "seed")
     betas = _beta_schedule(beta, rounds)
     if n_sheep is None:
         sizes = sorted(set(demonstrations.n_sheep.tolist()))
         if len(sizes) != 1:
             raise ValueError(f"n_sheep must be given when the demonstrations have several flock sizes, got {sizes}")
         n_sheep = sizes[0]
-    n_sheep = check_count(n_sheep, "n_sheep")
+    n_sheep = positive_int(n_sheep, "n_sheep")
     history: list[dict[str, Any]] = []
     if not hasattr(policy, "pipeline_"):
         policy.fit(demonstrations)
@@ -655,11 +649,10 @@ def training_epochs(
     >>> training_epochs(125, "thesis", schedule="equal_updates")
     80
     """
-    n_demos = check_count(n_demos, "n_demos")
-    reference_demos = check_count(reference_demos, "reference_demos")
-    base = default_epochs(encoding) if epochs is None else check_count(epochs, "epochs")
-    if schedule not in SCHEDULES:
-        raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
+    n_demos = positive_int(n_demos, "n_demos")
+    reference_demos = positive_int(reference_demos, "reference_demos")
+    base = default_epochs(encoding) if epochs is None else positive_int(epochs, "epochs")
+    one_of(SCHEDULES)(schedule, "schedule")
     if schedule == "fixed":
         return base
     return max(base, math.ceil(base * reference_demos / n_demos))
@@ -726,20 +719,13 @@ class CloningRecipe:
     def __post_init__(self) -> None:
         get_encoding(self.encoding)
         for name in ("n_sheep", "n_demos", "max_steps", "dagger_episodes", "dagger_epochs"):
-            check_count(getattr(self, name), name)
-        check_seed(self.seed)
-        check_count(self.dagger_rounds, "dagger_rounds", minimum=0)
+            positive_int(getattr(self, name), name)
+        non_negative_int(self.seed, "seed")
+        non_negative_int(self.dagger_rounds, "dagger_rounds")
         for name in ("epochs", "dagger_sheep"):
-            if getattr(self, name) is not None:
-                check_count(getattr(self, name), name)
-        if self.stopped not in STOPPED_CHOICES:
-            raise ValueError(f"stopped must be one of {STOPPED_CHOICES}, got {self.stopped!r}")
-        sizes = self.hidden_layer_sizes
-        if not isinstance(sizes, tuple | list) or not sizes or any(
-            isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 1 for s in sizes
-        ):
-            raise ValueError(f"hidden_layer_sizes must be a non-empty tuple of positive integers, got {sizes!r}")
-        object.__setattr__(self, "hidden_layer_sizes", tuple(int(s) for s in sizes))
+            optional(positive_int)(getattr(self, name), name)
+        one_of(STOPPED_CHOICES)(self.stopped, "stopped")
+        object.__setattr__(self, "hidden_layer_sizes", _layer_sizes(self.hidden_layer_sizes, "hidden_layer_sizes"))
 
     @property
     def plain(self) -> CloningRecipe:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -28,38 +27,26 @@ from dogsim.flock import FlockParams
 from dogsim.policies import load_policy
 from dogsim.render import plot_episode, pyplot
 from dogsim.runner import run
+from forcefit.validation import (
+    argument_type,
+    finite_number,
+    non_negative_int,
+    positive_int,
+    probability,
+)
 
-
-def _count(minimum: int) -> Callable[[str], int]:
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
-        return value
-
-    parse.__name__ = f"integer >= {minimum}"
-    return parse
-
-
-def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return value
+#: the types of the options: text parsed, then checked (argparse names the option that failed)
+_positive_int = argument_type(positive_int, int)
+_non_negative_int = argument_type(non_negative_int, int)
+_number = argument_type(finite_number)
 
 
 def _add_task_arguments(parser: argparse.ArgumentParser) -> None:
     """The herding task's options, shared by the subcommands."""
-    parser.add_argument("--sheep", type=_count(1), required=True, help="number of sheep N")
-    parser.add_argument("--seed", type=_count(0), default=0, help="root seed (default 0)")
+    parser.add_argument("--sheep", type=_positive_int, required=True, help="number of sheep N")
+    parser.add_argument("--seed", type=_non_negative_int, default=0, help="root seed (default 0)")
     parser.add_argument(
-        "--max-steps", type=_count(1), default=500, help="time limit of an episode (default 500)"
+        "--max-steps", type=_positive_int, default=500, help="time limit of an episode (default 500)"
     )
     parser.add_argument(
         "--goal", type=_number, nargs=2, metavar=("X", "Y"), default=(0.0, 0.0),
@@ -67,7 +54,7 @@ def _add_task_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--goal-radius", type=_number, default=10.0, help="success radius (default 10)")
     parser.add_argument(
-        "--n-neighbours", type=_count(1), default=None,
+        "--n-neighbours", type=_positive_int, default=None,
         help="attract each sheep to the centre of its n nearest neighbours (default: global centre)",
     )
 
@@ -91,7 +78,7 @@ def _configure_evaluate(parser: argparse.ArgumentParser) -> None:
         help="'heuristic' or the path of a saved policy (.joblib) (default heuristic)",
     )
     _add_task_arguments(parser)
-    parser.add_argument("--episodes", type=_count(1), default=125, help="number of episodes (default 125)")
+    parser.add_argument("--episodes", type=_positive_int, default=125, help="number of episodes (default 125)")
     parser.add_argument("--json", action="store_true", help="print a JSON object instead of text")
 
 
@@ -115,7 +102,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _configure_simulate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", default="heuristic", help="the dog (default heuristic)")
     _add_task_arguments(parser)
-    parser.add_argument("--episode", type=_count(0), default=0, help="episode index of the seed (default 0)")
+    parser.add_argument("--episode", type=_non_negative_int, default=0, help="episode index of the seed (default 0)")
     parser.add_argument("--plot", required=True, metavar="PNG", help="where to save the picture")
     parser.add_argument("--json", action="store_true", help="also print the outcome as JSON")
 
@@ -156,28 +143,28 @@ def _configure_train(parser: argparse.ArgumentParser) -> None:
     from dogsim.encodings import ENCODINGS
 
     _add_task_arguments(parser)
-    parser.add_argument("--demos", type=_count(1), default=125, help="demonstration episodes (default 125)")
+    parser.add_argument("--demos", type=_positive_int, default=125, help="demonstration episodes (default 125)")
     parser.add_argument(
         "--encoding", choices=sorted(ENCODINGS), default="thesis", help="what the policy observes (default thesis)"
     )
     parser.add_argument(
-        "--epochs", type=_count(1), default=None,
+        "--epochs", type=_positive_int, default=None,
         help="training epochs on the demonstrations (default: 80 for the thesis encoding, 20 for the relative)",
     )
     parser.add_argument(
         "--stopped", choices=STOPPED_CHOICES, default="keep",
         help="keep or skip the states where the expert stands still (default keep)",
     )
-    parser.add_argument("--dagger", type=_count(0), default=0, metavar="ROUNDS", help="DAgger rounds (default 0)")
+    parser.add_argument("--dagger", type=_non_negative_int, default=0, metavar="ROUNDS", help="DAgger rounds (default 0)")
     parser.add_argument(
-        "--dagger-sheep", type=_count(1), default=None, metavar="N",
+        "--dagger-sheep", type=_positive_int, default=None, metavar="N",
         help="flock size of the learner's environment in DAgger (default --sheep)",
     )
     parser.add_argument(
-        "--dagger-episodes", type=_count(1), default=40, help="learner episodes per DAgger round (default 40)"
+        "--dagger-episodes", type=_positive_int, default=40, help="learner episodes per DAgger round (default 40)"
     )
-    parser.add_argument("--dagger-epochs", type=_count(1), default=5, help="epochs after each DAgger round (default 5)")
-    parser.add_argument("--beta", type=_number, default=0.0, help="DAgger's expert mixing probability (default 0)")
+    parser.add_argument("--dagger-epochs", type=_positive_int, default=5, help="epochs after each DAgger round (default 5)")
+    parser.add_argument("--beta", type=argument_type(probability), default=0.0, help="DAgger's expert mixing probability (default 0)")
     parser.add_argument("-o", "--output", required=True, metavar="PATH", help="where to save the policy (.joblib)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")

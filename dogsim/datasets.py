@@ -34,6 +34,7 @@ import numpy as np
 from dogsim.env import HerdingConfig
 from dogsim.runner import Recording, run
 from forcefit.data import Trajectories, TrajectorySet
+from forcefit.validation import one_of
 
 #: how the frames pair the sheep with the dog (see the module docstring)
 PAIRINGS = ("state", "response")
@@ -75,8 +76,7 @@ def recording_to_trajectories(
     >>> bool((response.positions[:-1, 0] == state.positions[1:, 0]).all())  # the dog one frame on
     True
     """
-    if pairing not in PAIRINGS:
-        raise ValueError(f"pairing must be one of {PAIRINGS}, got {pairing!r}")
+    one_of(PAIRINGS)(pairing, "pairing")
     n_steps, n_episodes, n_sheep, _ = recording.sheep.shape
     ids = ("dog", *(f"sheep{k}" for k in range(n_sheep)))
     labels = np.arange(n_episodes) if episode_ids is None else np.asarray(episode_ids)
@@ -118,8 +118,7 @@ def herding_trajectories(
     pairing : {"state", "response"}, default "state"
         As for :func:`recording_to_trajectories`.
     """
-    if pairing not in PAIRINGS:
-        raise ValueError(f"pairing must be one of {PAIRINGS}, got {pairing!r}")
+    one_of(PAIRINGS)(pairing, "pairing")
     result = run(
         policy, n_sheep, n_episodes, seed, config=config, max_steps=max_steps, record=True
     )

@@ -36,7 +36,6 @@ initial scene and random stream for every dog (:func:`dogsim.env.episode_rng`).
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -49,12 +48,11 @@ from dogsim.env import (
     ACTION_VECTORS,
     HerdingConfig,
     HerdingState,
-    check_count,
-    check_seed,
     snap_to_action,
 )
 from dogsim.runner import RunResult, as_controller, run
 from dogsim.shepherd import DogCommand, HeuristicDog
+from forcefit.validation import non_negative_int, one_of, positive_int, probability
 
 #: what to do with the states where the expert stands still (see the module docstring)
 STOPPED_CHOICES = ("keep", "skip")
@@ -169,7 +167,7 @@ class Demonstrations:
 
     def first_episodes(self, n_episodes: int) -> Demonstrations:
         """The samples of the first ``n_episodes`` distinct episodes (in the order of :attr:`groups`)."""
-        n_episodes = check_count(n_episodes, "n_episodes")
+        n_episodes = positive_int(n_episodes, "n_episodes")
         if n_episodes > self.n_episodes:
             raise ValueError(f"n_episodes must be at most {self.n_episodes}, got {n_episodes}")
         return self.select(self.groups < n_episodes)
@@ -283,12 +281,6 @@ class _Mixture:
         )
 
 
-def _check_stopped(stopped: object) -> str:
-    if stopped not in STOPPED_CHOICES:
-        raise ValueError(f"stopped must be one of {STOPPED_CHOICES}, got {stopped!r}")
-    return str(stopped)
-
-
 def label_states(
     driver: Any,
     n_sheep: int,
@@ -338,12 +330,11 @@ def label_states(
         The run itself (success and steps of the driver's episodes).
     """
     encoder = get_encoding(encoding)
-    stopped = _check_stopped(stopped)
-    n_sheep = check_count(n_sheep, "n_sheep")
-    seed = check_seed(seed)
-    round = check_seed(round, "round")
-    if isinstance(beta, bool) or not isinstance(beta, numbers.Real) or not 0.0 <= float(beta) <= 1.0:
-        raise ValueError(f"beta must be a number in [0, 1], got {beta!r}")
+    stopped = one_of(STOPPED_CHOICES)(stopped, "stopped")
+    n_sheep = positive_int(n_sheep, "n_sheep")
+    seed = non_negative_int(seed, "seed")
+    round = non_negative_int(round, "round")
+    probability(beta, "beta")
     expert = HeuristicDog() if expert is None else as_controller(expert)
     if not isinstance(expert, _Remembered):
         expert = _Remembered(expert)
@@ -359,7 +350,7 @@ def label_states(
         has_direction = np.einsum("bk,bk->b", command.direction, command.direction) > 0.0
         return has_direction & ~moving
 
-    config = (HerdingConfig() if config is None else config).replace(max_steps=check_count(max_steps, "max_steps"))
+    config = (HerdingConfig() if config is None else config).replace(max_steps=positive_int(max_steps, "max_steps"))
     result = run(
         driver,
         n_sheep,

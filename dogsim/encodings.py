@@ -56,6 +56,7 @@ from dogsim._typing import Observations
 from dogsim.env import OBSERVATION_NAMES, HerdingState, observe
 from dogsim.shepherd import collecting_threshold
 from forcefit.neighbours import unit_vectors
+from forcefit.validation import one_of
 
 
 @dataclass(frozen=True)
@@ -160,10 +161,7 @@ def get_encoding(encoding: str | Encoding) -> Encoding:
     """The :class:`Encoding` named ``encoding`` (an :class:`Encoding` is returned as it is)."""
     if isinstance(encoding, Encoding):
         return encoding
-    if isinstance(encoding, str) and encoding in ENCODINGS:
-        return ENCODINGS[encoding]
-    names = ", ".join(repr(n) for n in ENCODINGS)
-    raise ValueError(f"encoding must be one of {names}, got {encoding!r}")
+    return ENCODINGS[one_of(tuple(ENCODINGS))(encoding, "encoding")]
 
 
 __all__ = [

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -64,6 +63,14 @@ from dogsim.shepherd import (
     furthest_sheep,
     is_collecting,
     nearest_sheep_distance,
+)
+from forcefit.validation import (
+    is_integer,
+    non_negative_int,
+    one_of,
+    optional,
+    positive_int,
+    positive_number,
 )
 
 #: the eight actions' unit vectors, shape (8, 2): action k points at angle k * 45 degrees
@@ -118,29 +125,6 @@ def snap_to_action(directions: EpisodeVectors) -> Actions:
     return np.argmax(directions @ ACTION_VECTORS.T, axis=1).astype(np.intp)
 
 
-def _number(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return number
-
-
-def check_count(value: object, name: str, *, minimum: int = 1) -> int:
-    """An integer at least ``minimum``; raise ``ValueError`` naming ``name`` otherwise."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def check_seed(seed: object, name: str = "seed") -> int:
-    """A non-negative integer seed; raise ``ValueError`` naming ``name`` otherwise."""
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or int(seed) < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {seed!r}")
-    return int(seed)
-
-
 @dataclass(frozen=True)
 class HerdingConfig:
     """The herding task: the sheep, the goal, the time limit and the dog's step.
@@ -180,15 +164,9 @@ class HerdingConfig:
                 f"goal must lie in the field [0, {size}]^2, got ({goal[0]:g}, {goal[1]:g})"
             )
         object.__setattr__(self, "goal", (float(goal[0]), float(goal[1])))
-        radius = _number(self.goal_radius, "goal_radius")
-        if radius <= 0:
-            raise ValueError(f"goal_radius must be positive, got {self.goal_radius!r}")
-        object.__setattr__(self, "goal_radius", radius)
-        object.__setattr__(self, "max_steps", check_count(self.max_steps, "max_steps"))
-        speed = _number(self.dog_speed, "dog_speed")
-        if speed <= 0:
-            raise ValueError(f"dog_speed must be positive, got {self.dog_speed!r}")
-        object.__setattr__(self, "dog_speed", speed)
+        object.__setattr__(self, "goal_radius", positive_number(self.goal_radius, "goal_radius"))
+        object.__setattr__(self, "max_steps", positive_int(self.max_steps, "max_steps"))
+        object.__setattr__(self, "dog_speed", positive_number(self.dog_speed, "dog_speed"))
 
     def replace(self, **changes: Any) -> HerdingConfig:
         """A copy with some fields changed (``flock=`` may also be a dict of FlockParams fields)."""
@@ -219,7 +197,9 @@ def _is_pair(value: object) -> bool:
 def episode_rng(seed: int, episode: int) -> np.random.Generator:
     """The random stream of episode ``episode`` of seed ``seed`` (see the module docstring)."""
     return np.random.Generator(
-        np.random.PCG64(np.random.SeedSequence(check_seed(seed), spawn_key=(check_seed(episode, "episode"),)))
+        np.random.PCG64(
+            np.random.SeedSequence(non_negative_int(seed, "seed"), spawn_key=(non_negative_int(episode, "episode"),))
+        )
     )
 
 
@@ -453,12 +433,12 @@ class HerdingSimulation:
         self.config = HerdingConfig() if config is None else config
         if not isinstance(self.config, HerdingConfig):
             raise TypeError(f"config must be a HerdingConfig, got {type(self.config).__name__}")
-        self.n_sheep = check_count(n_sheep, "n_sheep")
-        self.seed = check_seed(seed)
-        if isinstance(episodes, numbers.Integral) and not isinstance(episodes, bool):
-            ids = np.arange(check_count(episodes, "n_episodes"))
+        self.n_sheep = positive_int(n_sheep, "n_sheep")
+        self.seed = non_negative_int(seed, "seed")
+        if is_integer(episodes):
+            ids = np.arange(positive_int(episodes, "n_episodes"))
         else:
-            ids = np.asarray([check_seed(e, "episode index") for e in episodes], dtype=np.intp)
+            ids = np.asarray([non_negative_int(e, "episode index") for e in episodes], dtype=np.intp)
             if ids.size == 0:
                 raise ValueError("episodes must not be empty")
         self.flock = StrombomFlock(self.config.flock)
@@ -618,14 +598,11 @@ class HerdingEnv(gymnasium.Env):
         config: HerdingConfig | None = None,
         render_mode: str | None = None,
     ) -> None:
-        self.n_sheep = check_count(n_sheep, "n_sheep")
+        self.n_sheep = positive_int(n_sheep, "n_sheep")
         self.config = HerdingConfig() if config is None else config
         if not isinstance(self.config, HerdingConfig):
             raise TypeError(f"config must be a HerdingConfig, got {type(self.config).__name__}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
-            )
+        optional(one_of(self.metadata["render_modes"]))(render_mode, "render_mode")
         self.render_mode = render_mode
         self.action_space = spaces.Discrete(8)
         low, high = _observation_bounds(self.config)
@@ -666,7 +643,7 @@ class HerdingEnv(gymnasium.Env):
         next episode of the family; ``options={"episode": i}`` picks episode ``i``.
         """
         if seed is not None:
-            seed = check_seed(seed)
+            seed = non_negative_int(seed, "seed")
         super().reset(seed=seed)
         options = {} if options is None else dict(options)
         unknown = set(options) - {"episode"}
@@ -678,7 +655,7 @@ class HerdingEnv(gymnasium.Env):
         elif self._root_seed is None:
             self._root_seed = int(self.np_random.integers(2**63 - 1))
         if "episode" in options:
-            self._episode = check_seed(options["episode"], "options['episode']")
+            self._episode = non_negative_int(options["episode"], "options['episode']")
         else:
             self._episode += 1
         self._simulation = HerdingSimulation(self.n_sheep, [self._episode], self._root_seed, self.config)
@@ -730,8 +707,6 @@ __all__ = [
     "HerdingEnv",
     "HerdingSimulation",
     "HerdingState",
-    "check_count",
-    "check_seed",
     "episode_rng",
     "observe",
     "snap_to_action",

@@ -20,9 +20,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dogsim._typing import BoolArray, IntArray
-from dogsim.env import HerdingConfig, check_count
+from dogsim.env import HerdingConfig
 from dogsim.render import draw_state, plot_episode
 from dogsim.runner import run
+from forcefit.validation import integer, positive_int
 
 #: the normal quantile of a two-sided 95 % interval
 _Z95 = 1.959963984540054
@@ -52,9 +53,8 @@ def wilson_interval(successes: int, trials: int, z: float = _Z95) -> tuple[float
     >>> wilson_interval(8, 8)[1], round(wilson_interval(0, 10)[1], 3)  # ends stay in [0, 1]
     (1.0, 0.278)
     """
-    trials = check_count(trials, "trials")
-    if isinstance(successes, bool) or not isinstance(successes, int | np.integer) or not 0 <= successes <= trials:
-        raise ValueError(f"successes must be an integer in [0, trials={trials}], got {successes!r}")
+    trials = positive_int(trials, "trials")
+    integer(0, trials, kind=f"an integer in [0, trials={trials}]")(successes, "successes")
     p = successes / trials
     z2 = z * z
     denominator = 1.0 + z2 / trials
@@ -152,7 +152,7 @@ class EvaluationResult:
 
     def success_within(self, steps: int) -> BoolArray:
         """Which episodes succeeded within ``steps`` steps (``steps <= max_steps``)."""
-        steps = check_count(steps, "steps")
+        steps = positive_int(steps, "steps")
         if steps > self.max_steps:
             raise ValueError(f"steps must be at most max_steps={self.max_steps}, got {steps}")
         return self.success & (self.steps <= steps)
@@ -224,9 +224,9 @@ def evaluate(
     -------
     EvaluationResult
     """
-    n_sheep = check_count(n_sheep, "n_sheep")
-    n_episodes = check_count(n_episodes, "n_episodes")
-    max_steps = check_count(max_steps, "max_steps")
+    n_sheep = positive_int(n_sheep, "n_sheep")
+    n_episodes = positive_int(n_episodes, "n_episodes")
+    max_steps = positive_int(max_steps, "max_steps")
     config = (HerdingConfig() if config is None else config).replace(max_steps=max_steps)
     result = run(policy, n_sheep, n_episodes, seed, config=config, progress=progress)
     name = policy if isinstance(policy, str) else repr(policy)

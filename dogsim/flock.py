@@ -36,7 +36,6 @@ r_a a sheep has).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -44,25 +43,16 @@ import numpy as np
 from dogsim._typing import BoolArray, EpisodeVectors, FlockArray
 from forcefit.neighbours import unit_vectors
 from forcefit.terms import CentreAttraction, DogRepulsion, Inertia, Scene, StrombomRepulsion
+from forcefit.validation import (
+    non_negative_number,
+    optional,
+    positive_int,
+    positive_number,
+    probability,
+)
 
 #: a weighted sum no longer than this has no direction (the threshold of ``unit_vectors``)
 _ZERO = 1e-12
-
-
-def _check_number(value: object, name: str, *, positive: bool = False, unit: bool = False) -> float:
-    """A finite real number (non-negative, or positive, or in [0, 1]); raise naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if positive and number <= 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    if number < 0:
-        raise ValueError(f"{name} must be non-negative, got {value!r}")
-    if unit and number > 1:
-        raise ValueError(f"{name} must be a probability in [0, 1], got {value!r}")
-    return number
 
 
 @dataclass(frozen=True)
@@ -124,10 +114,10 @@ class FlockParams:
 
     def __post_init__(self) -> None:
         for name in ("field_size", "r_a", "r_s", "delta"):
-            object.__setattr__(self, name, _check_number(getattr(self, name), name, positive=True))
+            object.__setattr__(self, name, positive_number(getattr(self, name), name))
         for name in ("start_low", "start_high", "h", "c", "rho_a", "rho_s", "e"):
-            object.__setattr__(self, name, _check_number(getattr(self, name), name))
-        object.__setattr__(self, "p", _check_number(self.p, "p", unit=True))
+            object.__setattr__(self, name, non_negative_number(getattr(self, name), name))
+        object.__setattr__(self, "p", probability(self.p, "p"))
         if not self.start_low < self.start_high:
             raise ValueError(
                 f"start_low must be below start_high, got start_low={self.start_low}, "
@@ -138,9 +128,7 @@ class FlockParams:
                 f"the start square [start_low, start_high]^2 must lie in the field [0, "
                 f"{self.field_size}]^2, got start_high={self.start_high}"
             )
-        k = self.n_neighbours
-        if k is not None and (isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 1):
-            raise ValueError(f"n_neighbours must be None or a positive integer, got {k!r}")
+        optional(positive_int)(self.n_neighbours, "n_neighbours")
 
     def to_dict(self) -> dict[str, float | int | None]:
         """The parameters by name (JSON-ready)."""

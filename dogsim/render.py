@@ -19,6 +19,7 @@ import numpy as np
 
 from dogsim._typing import BoolArray, EpisodeVectors, FlockArray
 from dogsim.flock import FlockParams, centre_of_mass
+from forcefit.validation import integer
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -235,8 +236,7 @@ def plot_episode(
     matplotlib Axes
     """
     n_episodes = recording.dog.shape[1]
-    if isinstance(episode, bool) or not isinstance(episode, int | np.integer) or not 0 <= episode < n_episodes:
-        raise ValueError(f"episode must be an integer in [0, {n_episodes}), got {episode!r}")
+    integer(0, n_episodes - 1, kind=f"an integer in [0, {n_episodes})")(episode, "episode")
     config = getattr(recording, "config", None) if config is None else config
     if config is None:
         raise ValueError("config is required: the recording does not say which task it ran (pass config=)")

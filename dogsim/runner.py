@@ -47,13 +47,12 @@ from dogsim.env import (
     HerdingConfig,
     HerdingSimulation,
     HerdingState,
-    check_count,
-    check_seed,
     observe,
     snap_to_action,
 )
 from dogsim.shepherd import DogCommand, HeuristicDog
 from forcefit.neighbours import unit_vectors
+from forcefit.validation import non_negative_int, positive_int
 
 
 @runtime_checkable
@@ -307,9 +306,9 @@ def run(
     config = HerdingConfig() if config is None else config
     if max_steps is not None:
         config = config.replace(max_steps=max_steps)
-    n_sheep = check_count(n_sheep, "n_sheep")
-    seed = check_seed(seed)
-    ids: int | Sequence[int] = check_count(n_episodes, "n_episodes") if episodes is None else episodes
+    n_sheep = positive_int(n_sheep, "n_sheep")
+    seed = non_negative_int(seed, "seed")
+    ids: int | Sequence[int] = positive_int(n_episodes, "n_episodes") if episodes is None else episodes
     simulation = HerdingSimulation(n_sheep, ids, seed, config)
     label_with = None if labeller is None else as_controller(labeller)
     encoders = dict(observers) if observers is not None else {"observation": observe}

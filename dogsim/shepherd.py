@@ -36,6 +36,7 @@ import numpy as np
 from dogsim._typing import BoolArray, EpisodeVectors, FloatArray, FlockArray
 from dogsim.flock import centre_of_mass
 from forcefit.neighbours import unit_vectors
+from forcefit.validation import non_negative_number, optional, positive_number
 
 
 def collecting_threshold(n_sheep: int, r_a: float) -> float:
@@ -216,16 +217,9 @@ class HeuristicDog:
         driving_speed: float | None = None,
         stop_distance: float | None = None,
     ) -> None:
-        for name, value in (("speed", speed), ("driving_speed", driving_speed), ("stop_distance", stop_distance)):
-            if value is not None and (
-                isinstance(value, bool)
-                or not isinstance(value, int | float | np.integer | np.floating)
-                or not math.isfinite(value)
-                or value < 0
-                or (name != "stop_distance" and value == 0)
-            ):
-                bound = "non-negative" if name == "stop_distance" else "positive"
-                raise ValueError(f"{name} must be None or a {bound} finite number, got {value!r}")
+        optional(positive_number)(speed, "speed")
+        optional(positive_number)(driving_speed, "driving_speed")
+        optional(non_negative_number)(stop_distance, "stop_distance")
         self.speed = speed
         self.driving_speed = driving_speed
         self.stop_distance = stop_distance

@@ -143,7 +143,7 @@ def test_loading_something_else_is_a_clear_error(tmp_path):
 
 
 def test_bad_arguments_are_refused_by_name(demos, policy):
-    with pytest.raises(ValueError, match="encoding must be one of 'thesis', 'relative', got 'polar'"):
+    with pytest.raises(ValueError, match=r"encoding must be one of \['thesis', 'relative'\], got 'polar'"):
         BCPolicy(encoding="polar").fit(demos)
     with pytest.raises(ValueError, match="the demonstrations are encoded with 'thesis' but the policy's encoding is 'relative'"):
         BCPolicy(encoding="relative").fit(demos)
@@ -157,6 +157,10 @@ def test_bad_arguments_are_refused_by_name(demos, policy):
         BCPolicy().fit(np.zeros((4, 10)), np.array([0, 1, 8, 2]))
     with pytest.raises(ValueError, match="max_iter must be a positive integer, got 0"):
         BCPolicy(max_iter=0).fit(demos)
+    with pytest.raises(ValueError, match=r"hidden_layer_sizes must be a non-empty sequence of positive integers, got \(8, True\)"):
+        BCPolicy(hidden_layer_sizes=(8, True)).fit(demos)
+    with pytest.raises(ValueError, match="learning_rate_init must be a positive finite number, got 0"):
+        BCPolicy(learning_rate_init=0).fit(demos)
     with pytest.raises(ValueError, match=r"validation_fraction must be a number in \(0, 1\), got 1.0"):
         BCPolicy(validation_fraction=1.0).fit(demos)
     with pytest.raises(ValueError, match="early stopping needs demonstrations of at least 2 episodes, got 1"):
@@ -189,6 +193,8 @@ def test_dagger_adds_labelled_states_of_the_learner_and_refits(demos):
     assert policy.get_params()["warm_start"] is False and policy.get_params()["max_iter"] == 2
     with pytest.raises(ValueError, match="beta must hold one value per round"):
         dagger(policy, demos, rounds=2, beta=[0.5])
+    with pytest.raises(ValueError, match=r"beta must be a probability in \[0, 1\] or a sequence of them, one per round, got \[0.5, 2.0\]"):
+        dagger(policy, demos, rounds=2, beta=[0.5, 2.0])
 
 
 def test_the_cli_trains_and_evaluates_a_saved_policy(tmp_path, capsys):
@@ -233,7 +239,7 @@ def test_the_epochs_of_a_schedule():
     assert training_epochs(20, "thesis", epochs=10, schedule="equal_updates", reference_demos=10) == 10
     with pytest.raises(ValueError, match="schedule must be one of"):
         training_epochs(5, schedule="adaptive")
-    with pytest.raises(ValueError, match="n_demos must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match="n_demos must be a positive integer, got 0"):
         training_epochs(0)
 
 
@@ -255,9 +261,9 @@ def test_a_recipe_trains_its_steps_and_dagger_goes_on_from_its_saved_plain_stage
                                   at_once.policy.predict_proba(demos.observations))
     with pytest.raises(ValueError, match="base is the trained plain stage of a recipe with DAgger rounds"):
         recipe.plain.train(plain.policy)
-    with pytest.raises(ValueError, match=r"stopped must be one of \('keep', 'skip'\), got 'drop'"):
+    with pytest.raises(ValueError, match=r"stopped must be one of \['keep', 'skip'\], got 'drop'"):
         CloningRecipe(stopped="drop")
-    with pytest.raises(ValueError, match="dagger_rounds must be an integer >= 0, got -1"):
+    with pytest.raises(ValueError, match="dagger_rounds must be a non-negative integer, got -1"):
         CloningRecipe(dagger_rounds=-1)
     with pytest.raises(ValueError, match="encoding must be one of"):
         CloningRecipe(encoding="polar")

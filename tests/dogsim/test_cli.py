@@ -40,9 +40,9 @@ def test_unknown_policy_is_a_clear_error(capsys):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["evaluate", "--sheep", "-3"], "argument --sheep: expected an integer >= 1, got -3"),
-        (["evaluate", "--sheep", "5", "--episodes", "0"], "argument --episodes: expected an integer >= 1, got 0"),
-        (["evaluate", "--sheep", "5", "--seed", "x"], "argument --seed: expected an integer >= 0, got 'x'"),
+        (["evaluate", "--sheep", "-3"], "argument --sheep: expected a positive integer, got -3"),
+        (["evaluate", "--sheep", "5", "--episodes", "0"], "argument --episodes: expected a positive integer, got 0"),
+        (["evaluate", "--sheep", "5", "--seed", "x"], "argument --seed: expected a non-negative integer, got 'x'"),
         (["evaluate", "--sheep", "5", "--goal-radius", "nan"], "argument --goal-radius: expected a finite number"),
     ],
 )

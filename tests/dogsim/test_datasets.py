@@ -79,9 +79,9 @@ def test_herding_trajectories_takes_the_pairing_and_refuses_others():
     response = herding_trajectories(n_sheep=5, n_episodes=2, max_steps=20, seed=1, pairing="response")
     for a, b in zip(state, response, strict=True):
         np.testing.assert_array_equal(b.positions[:-1, 0], a.positions[1:, 0])
-    with pytest.raises(ValueError, match=r"pairing must be one of \('state', 'response'\), got 'next'"):
+    with pytest.raises(ValueError, match=r"pairing must be one of \['state', 'response'\], got 'next'"):
         herding_trajectories(n_sheep=5, n_episodes=1, max_steps=5, pairing="next")
-    with pytest.raises(ValueError, match=r"pairing must be one of \('state', 'response'\), got 'next'"):
+    with pytest.raises(ValueError, match=r"pairing must be one of \['state', 'response'\], got 'next'"):
         recording_to_trajectories(run("heuristic", 3, n_episodes=1, max_steps=2, record=True).recording, pairing="next")
 
 

@@ -137,15 +137,15 @@ def test_demonstrations_in_the_relative_encoding():
 
 
 def test_bad_arguments_are_refused_by_name(demos):
-    with pytest.raises(ValueError, match="encoding must be one of 'thesis', 'relative', got 'polar'"):
+    with pytest.raises(ValueError, match=r"encoding must be one of \['thesis', 'relative'\], got 'polar'"):
         collect_demonstrations(8, 2, encoding="polar")
-    with pytest.raises(ValueError, match="n_episodes must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match="n_episodes must be a positive integer, got 0"):
         collect_demonstrations(8, 0)
-    with pytest.raises(ValueError, match="n_sheep must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match="n_sheep must be a positive integer, got 0"):
         collect_demonstrations(0, 2)
     with pytest.raises(ValueError, match="stopped must be one of"):
         collect_demonstrations(8, 2, stopped="drop")
-    with pytest.raises(ValueError, match=r"beta must be a number in \[0, 1\], got 1.5"):
+    with pytest.raises(ValueError, match=r"beta must be a probability in \[0, 1\], got 1.5"):
         label_states("heuristic", 8, 2, beta=1.5)
     with pytest.raises(ValueError, match=r"actions must have shape \(3,\) like the observations, got \(2,\)"):
         Demonstrations(np.zeros((3, 10)), np.zeros(2, int), *(np.zeros(3, int),) * 7, encoding="thesis")

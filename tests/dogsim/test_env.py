@@ -169,7 +169,7 @@ def test_render_returns_an_rgb_picture():
 
 
 def test_bad_input_is_refused_by_name():
-    with pytest.raises(ValueError, match="n_sheep must be an integer >= 1, got -4"):
+    with pytest.raises(ValueError, match="n_sheep must be a positive integer, got -4"):
         HerdingEnv(n_sheep=-4)
     with pytest.raises(ValueError, match=r"goal must lie in the field \[0, 300\.0\]\^2, got \(400, 0\)"):
         HerdingConfig(goal=(400.0, 0.0))
@@ -177,9 +177,9 @@ def test_bad_input_is_refused_by_name():
         HerdingConfig(goal=(np.nan, 0.0))
     with pytest.raises(ValueError, match="goal must be a pair of numbers"):
         HerdingConfig(goal=(1.0, 2.0, 3.0))
-    with pytest.raises(ValueError, match="goal_radius must be positive, got -1"):
+    with pytest.raises(ValueError, match="goal_radius must be a positive finite number, got -1"):
         HerdingConfig(goal_radius=-1)
-    with pytest.raises(ValueError, match="max_steps must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match="max_steps must be a positive integer, got 0"):
         HerdingConfig(max_steps=0)
     with pytest.raises(ValueError, match="render_mode must be None or one of"):
         HerdingEnv(render_mode="human")

@@ -50,7 +50,7 @@ def test_wilson_interval_contains_the_rate_exactly_at_the_ends():
 
 
 def test_wilson_interval_refuses_bad_counts():
-    with pytest.raises(ValueError, match="trials must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match="trials must be a positive integer, got 0"):
         wilson_interval(0, 0)
     with pytest.raises(ValueError, match=r"successes must be an integer in \[0, trials=5\], got 6"):
         wilson_interval(6, 5)

@@ -191,12 +191,13 @@ def test_defaults_are_the_thesis_parameters():
 @pytest.mark.parametrize(
     ("changes", "message"),
     [
-        ({"r_a": -1.0}, r"r_a must be positive, got -1\.0"),
-        ({"r_s": 0}, r"r_s must be positive, got 0"),
-        ({"delta": float("nan")}, r"delta must be finite, got nan"),
-        ({"c": -0.5}, r"c must be non-negative, got -0\.5"),
+        ({"r_a": -1.0}, r"r_a must be a positive finite number, got -1\.0"),
+        ({"r_s": 0}, r"r_s must be a positive finite number, got 0"),
+        ({"delta": float("nan")}, r"delta must be a positive finite number, got nan"),
+        ({"c": -0.5}, r"c must be a non-negative finite number, got -0\.5"),
         ({"p": 1.5}, r"p must be a probability in \[0, 1\], got 1\.5"),
-        ({"h": "big"}, r"h must be a real number, got 'big'"),
+        ({"h": "big"}, r"h must be a non-negative finite number, got 'big'"),
+        ({"rho_s": True}, r"rho_s must be a non-negative finite number, got True"),
         ({"n_neighbours": 0}, r"n_neighbours must be None or a positive integer, got 0"),
         ({"start_low": 200.0}, r"start_low must be below start_high"),
         ({"start_high": 400.0}, r"must lie in the field"),

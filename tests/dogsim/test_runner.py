@@ -143,9 +143,9 @@ def test_bad_policies_and_arguments_are_refused_by_name():
         run(lambda obs: np.full(obs.shape[0], 0.5), 3, n_episodes=2, seed=0, max_steps=2)
     with pytest.raises(ValueError, match=r"the controller must return displacements of shape \(2, 2\), got \(2,\)"):
         run(type("Bad", (), {"command": lambda self, s: DogCommand(np.zeros(2), np.zeros(2))})(), 3, n_episodes=2, seed=0)
-    with pytest.raises(ValueError, match="n_sheep must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match="n_sheep must be a positive integer, got 0"):
         run("heuristic", 0)
-    with pytest.raises(ValueError, match="n_episodes must be an integer >= 1, got -5"):
+    with pytest.raises(ValueError, match="n_episodes must be a positive integer, got -5"):
         run("heuristic", 5, n_episodes=-5)
     with pytest.raises(ValueError, match="seed must be a non-negative integer, got -1"):
         run("heuristic", 5, seed=-1)
