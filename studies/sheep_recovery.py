@@ -911,8 +911,7 @@ def run(config: SheepRecoveryConfig | None = None) -> Result:
         A setting out of range (the message names it).
     """
     config, out, clock = start(SheepRecoveryConfig, config)
-    cache = out / "cache"
-    cache.mkdir(parents=True, exist_ok=True)
+    cache = out / "cache"  # the cells' files create it
     progress = Progress(config.study, config.verbose, stream="stderr")
     specs = cell_specs(config)
     config.log(

@@ -641,8 +641,7 @@ def run(config: PerformanceConfig | None = None) -> PerformanceResult:
         A setting out of range (the message names it).
     """
     config, out, clock = start(PerformanceConfig, config)
-    cache = out / "cache"
-    cache.mkdir(parents=True, exist_ok=True)
+    cache = out / "cache"  # the cells' files create it
     progress = Progress(config.study, config.verbose, stream="stderr")
     specs = _specs(config)
     config.log(f"{len(specs)} cells ({', '.join(name for name, _ in specs)}), one BLAS thread"
