@@ -2,22 +2,22 @@
 
 ::
 
-    python -m studies.bc_learning_curve [--out DIR] [--quick] [--demos 5 10 20 40 80 125 160]
+    python -m studies.bc_learning_curve [--out DIR] [--quick] [--demos 5 10 20 40 80 125]
         [--seeds 0 1 2] [--sheep 25] [--encodings thesis relative] [--epochs E] [--eval-episodes 125]
         [--eval-seed 1000] [--dagger-rounds 4] [--n-jobs 2] [--quiet]
 
-What is run. For every number of demonstration episodes t, every training seed s and both
-encodings (the thesis's ten values, and the relative encoding of :mod:`dogsim.encodings`), the
-heuristic dog demonstrates t episodes with N = 25 sheep (episodes 0..t-1 of seed s,
-:func:`dogsim.demos.collect_demonstrations`), a :class:`dogsim.bc.BCPolicy` with the thesis's
-network is trained on them (plain behavioural cloning), and it herds the same 125 evaluation
-episodes (seed 1000, never a training seed) for at most 500 steps. The error rate is
-1 - success (section 3.4). Epochs: E = :data:`dogsim.bc.DEFAULT_EPOCHS` of the encoding (80 for
-the thesis's, 20 for the relative one) unless ``--epochs`` sets it, in two schedules: *fixed*, E
-for every t (fewer demonstrations are then also fewer gradient updates, as in a plain reading of
-the thesis), and *equal_updates*, ``max(E, ceil(E * 40 / t))``, so that every policy gets at
-least the gradient updates of t = 40 and the curve measures the data alone. The two share the
-cells with t >= 40.
+What is run. For every number of demonstration episodes t, every training seed s and every
+encoding (the thesis's ten values, and the relative encoding of :mod:`dogsim.encodings`), one
+:class:`dogsim.bc.CloningRecipe`: the heuristic dog demonstrates t episodes with N = 25 sheep
+(episodes 0..t-1 of seed s), a :class:`dogsim.bc.BCPolicy` with the thesis's network is trained
+on them (plain behavioural cloning), and it herds the same 125 evaluation episodes (seed 1000,
+never a training seed) for at most 500 steps (:func:`dogsim.evaluate.evaluate`). The error rate
+is 1 - success (section 3.4). Epochs (:func:`dogsim.bc.training_epochs`): E =
+:data:`dogsim.bc.DEFAULT_EPOCHS` of the encoding unless ``--epochs`` sets it, in two schedules:
+*fixed*, E for every t (fewer demonstrations are then also fewer gradient updates, as in a plain
+reading of the thesis), and *equal_updates*, ``max(E, ceil(E * 40 / t))``, so that every policy
+gets at least the gradient updates of t = 40 and the curve measures the data alone. The two
+share the cells with t >= 40.
 
 Beyond plain cloning, from the policy trained on t = 125 demonstrations of each seed, DAgger
 (:func:`dogsim.bc.dagger`) lets the learner drive for ``dagger_rounds`` rounds of 40 episodes
@@ -27,7 +27,7 @@ round on the same 125 episodes. Its points are plotted against the number of exp
 episodes (125 + 40 r).
 
 The states where the heuristic stands still (its 3 r_a stop rule) are kept, labelled with its
-desired direction; the study also trains, for the first seed and both encodings, t = 125 with
+desired direction; the study also trains, for the first seed and every encoding, t = 125 with
 those states left out (plain and DAgger) and reports the comparison (``stopped.csv``).
 
 Emergent phases (Fig. 3.3): for the first seed's policies trained on few, middling and many
@@ -38,40 +38,53 @@ at every step (finished episodes held at their last state), and one sample traje
 Files in ``--out`` (default ``results/bc_learning_curve``): ``cells.csv`` (one row per trained
 policy and evaluation), ``learning_curve.csv`` (mean and variance over seeds per t),
 ``learning_curve.png`` (Fig. 3.2 a-c), ``phases_<encoding>.png`` (Fig. 3.3), ``stopped.csv``,
-``summary.json`` (settings, measured numbers beside the thesis's claims, run time),
-``report.md``; ``cache/`` holds one JSON (and the policy, ``.joblib``) per finished cell, so an
-interrupted run resumes (delete it to recompute).
-
-The defaults train 56 plain policies and 8 DAgger runs; ``summary.json`` records the run time and
-the CPU seconds of the cells (see the report of issue 5 for the measured figures).
+``summary.json`` (settings, measured numbers beside the thesis's claims), ``run.json`` (times),
+``report.md``; ``cache/`` holds one JSON and the policy (``.joblib``) per finished cell, so an
+interrupted run resumes (delete it to recompute). The measured numbers are on the study's page,
+``docs/studies/bc_learning_curve.md``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
-import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from dogsim.evaluate import wilson_interval
+from dogsim.bc import SCHEDULES, BCPolicy, CloningRecipe, training_epochs
+from dogsim.encodings import ENCODINGS
+from dogsim.evaluate import evaluate, plot_episode, wilson_interval
+from dogsim.flock import FlockParams
+from dogsim.runner import run as run_episodes
 from studies._common import (
+    Result,
+    StudyConfig,
+    StudyDefinition,
     digest,
-    log,
+    fmt,
+    items_of,
+    json_ready,
     markdown_table,
-    read_cell,
+    non_negative_int,
+    non_negative_ints,
+    nonzero_int,
+    optional,
+    positive_int,
+    positive_ints,
     run_cells,
-    write_json_atomically,
+    sequence_of,
+    setting,
+    start,
     write_summary,
 )
+from studies._common.cells import cached_cell
 
 #: the thesis's claims (section 3.4) that this study measures
 THESIS = {
@@ -83,30 +96,29 @@ THESIS = {
         "collecting then driving to the goal (Fig. 3.3)"
     ),
 }
-#: the two epoch schedules of the plain-BC curve (see the module docstring)
-SCHEDULES = ("fixed", "equal_updates")
 #: bump when a cell's computation changes, so stale caches are not reused
-CELL_VERSION = 2  # cells of both schedules share it: a spec holds its epochs
+CELL_VERSION = 3  # cells of both schedules share it: a recipe holds its epochs
 
 
 @dataclass(frozen=True)
-class LearningCurveConfig:
-    """Settings of the learning-curve study (see the module docstring).
+class LearningCurveConfig(StudyConfig):
+    """Settings of the learning-curve study (each field's help is its option's in ``--help``).
 
     Parameters
     ----------
-    out : str or Path, default "results/bc_learning_curve"
     demos : tuple of int, default (5, 10, 20, 40, 80, 125)
         Numbers of demonstration episodes t.
     seeds : tuple of int, default (0, 1, 2)
         Training seeds (demonstrations and network initialisation).
     n_sheep : int, default 25
+        Sheep of the demonstrations, the DAgger episodes and the evaluation (``--sheep``).
     encodings : tuple of str, default ("thesis", "relative")
     epochs : int or None, default None
         Epochs E for t >= ``reference_demos``; None: :func:`dogsim.bc.default_epochs` of each
-        encoding (80 thesis, 20 relative).
+        encoding.
     reference_demos : int, default 40
-        Below this many demonstrations the epochs grow as ``ceil(E * reference_demos / t)``.
+        Below this many demonstrations the equal_updates schedule trains
+        ``ceil(E * reference_demos / t)`` epochs (:func:`dogsim.bc.training_epochs`).
     hidden_layer_sizes : tuple of int, default (256, 256, 64)
     eval_episodes : int, default 125
     eval_seed : int, default 1000
@@ -121,62 +133,53 @@ class LearningCurveConfig:
         Fig. 3.3's few, middling and many demonstrations (first seed).
     n_jobs : int, default 2
         joblib workers (one BLAS thread each); the numbers do not depend on it.
-    quick : bool, default False
-        A tiny version for tests: 6 sheep, t in (2, 4), 2 seeds, 4 evaluation episodes of at
-        most 40 steps, a small network, 1 DAgger round.
-    verbose : bool, default True
+    out, quick, verbose
+        As in :class:`~studies._common.StudyConfig` (``out`` default
+        ``results/bc_learning_curve``); quick mode is a tiny version for tests (6 sheep, t in
+        (2, 4), 2 seeds, 4 evaluation episodes of at most 40 steps, a small network, 1 DAgger
+        round).
     """
 
-    out: str | Path = "results/bc_learning_curve"
-    demos: tuple[int, ...] = (5, 10, 20, 40, 80, 125)
-    seeds: tuple[int, ...] = (0, 1, 2)
-    n_sheep: int = 25
-    encodings: tuple[str, ...] = ("thesis", "relative")
-    epochs: int | None = None
-    reference_demos: int = 40
-    hidden_layer_sizes: tuple[int, ...] = (256, 256, 64)
-    eval_episodes: int = 125
-    eval_seed: int = 1000
-    max_steps: int = 500
-    dagger_demos: int = 125
-    dagger_rounds: int = 4
-    dagger_episodes: int = 40
-    dagger_epochs: int = 5
-    stopped_seeds: tuple[int, ...] = (0,)
-    phase_demos: tuple[int, ...] = (20, 80, 125)
-    n_jobs: int = 2
-    quick: bool = False
-    verbose: bool = True
+    study: ClassVar[str] = "bc_learning_curve"
 
-    def effective(self) -> LearningCurveConfig:
-        """The settings actually run (``quick`` applied), checked."""
-        config = self
-        if self.quick:
-            config = replace(
-                self, demos=(2, 4), seeds=(0, 1), n_sheep=6, epochs=2, reference_demos=4,
-                hidden_layer_sizes=(16,), eval_episodes=4, max_steps=40, dagger_demos=4,
-                dagger_rounds=1, dagger_episodes=3, dagger_epochs=1, stopped_seeds=(0,),
-                phase_demos=(4,), quick=False,
-            )
-        config.validate()
-        return config
+    demos: tuple[int, ...] = setting((5, 10, 20, 40, 80, 125), quick=(2, 4), metavar="T", check=positive_ints,
+                                     help="numbers of demonstration episodes t")
+    seeds: tuple[int, ...] = setting((0, 1, 2), quick=(0, 1), check=non_negative_ints,
+                                     help="training seeds (demonstrations and network initialisation)")
+    n_sheep: int = setting(25, option="--sheep", quick=6, check=positive_int,
+                           help="sheep of the demonstrations, the DAgger episodes and the evaluation")
+    encodings: tuple[str, ...] = setting(("thesis", "relative"), check=items_of(tuple(ENCODINGS)),
+                                         help="what the policies observe (dogsim.encodings)")
+    epochs: int | None = setting(None, quick=2, check=optional(positive_int),
+                                 help="epochs E of plain cloning at t >= reference_demos (default: "
+                                      "dogsim.bc.default_epochs of each encoding, 80 thesis, 20 relative)")
+    reference_demos: int = setting(40, quick=4, metavar="T", check=positive_int,
+                                   help="below this many demonstrations the equal_updates schedule trains "
+                                        "ceil(E * reference_demos / t) epochs")
+    hidden_layer_sizes: tuple[int, ...] = setting((256, 256, 64), quick=(16,), metavar="UNITS", check=positive_ints,
+                                                  help="hidden layers of the network")
+    eval_episodes: int = setting(125, quick=4, check=positive_int,
+                                 help="evaluation episodes, the same for every policy and the heuristic")
+    eval_seed: int = setting(1000, check=non_negative_int,
+                             help="seed of the evaluation episodes; not one of the training seeds")
+    max_steps: int = setting(500, quick=40, metavar="STEPS", check=positive_int,
+                             help="time limit of every episode (demonstrations, DAgger, evaluation)")
+    dagger_demos: int = setting(125, quick=4, metavar="T", check=positive_int,
+                                help="DAgger continues from the plain policies trained on this many demonstrations")
+    dagger_rounds: int = setting(4, quick=1, check=non_negative_int, help="DAgger rounds (0: no DAgger)")
+    dagger_episodes: int = setting(40, quick=3, check=positive_int, help="learner episodes per DAgger round")
+    dagger_epochs: int = setting(5, quick=1, check=positive_int, help="training epochs after each DAgger round")
+    stopped_seeds: tuple[int, ...] = setting(
+        (0,), nargs="*", metavar="SEED", check=sequence_of(non_negative_int, empty=True),
+        help="seeds whose policies on dagger_demos demonstrations are also trained without the expert's stopped states",
+    )
+    phase_demos: tuple[int, ...] = setting((20, 80, 125), quick=(4,), metavar="T", check=positive_ints,
+                                           help="Fig. 3.3's demonstration counts (first seed), among demos")
+    n_jobs: int = setting(2, check=nonzero_int,
+                          help="joblib workers (one BLAS thread each); the numbers do not depend on them")
 
-    def validate(self) -> None:
-        """Raise ValueError naming the setting that is out of range."""
-        for name in ("demos", "seeds", "phase_demos", "hidden_layer_sizes"):
-            values = getattr(self, name)
-            minimum = 0 if name == "seeds" else 1
-            if not values or any(isinstance(v, bool) or not isinstance(v, int | np.integer) or v < minimum for v in values):
-                raise ValueError(f"{name} must be a non-empty tuple of integers >= {minimum}, got {values!r}")
-        if self.epochs is not None and (isinstance(self.epochs, bool) or not isinstance(self.epochs, int) or self.epochs < 1):
-            raise ValueError(f"epochs must be None or a positive integer, got {self.epochs!r}")
-        for name in ("n_sheep", "reference_demos", "eval_episodes", "max_steps", "dagger_demos",
-                     "dagger_episodes", "dagger_epochs", "n_jobs"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if isinstance(self.dagger_rounds, bool) or not isinstance(self.dagger_rounds, int) or self.dagger_rounds < 0:
-            raise ValueError(f"dagger_rounds must be a non-negative integer, got {self.dagger_rounds!r}")
+    def check(self) -> None:
+        """The rules between settings: a separate evaluation seed; DAgger and phases among the demos."""
         if self.eval_seed in self.seeds:
             raise ValueError(f"eval_seed must differ from the training seeds {list(self.seeds)}, got {self.eval_seed}")
         if self.dagger_rounds and self.dagger_demos not in self.demos:
@@ -184,155 +187,103 @@ class LearningCurveConfig:
         missing = [t for t in self.phase_demos if t not in self.demos]
         if missing:
             raise ValueError(f"phase_demos must be among demos {list(self.demos)}, got {missing}")
-        from dogsim.encodings import get_encoding
-
-        if not self.encodings:
-            raise ValueError("encodings must name at least one encoding")
-        for encoding in self.encodings:
-            get_encoding(encoding)
 
     def epochs_for(self, t: int, encoding: str, schedule: str = "equal_updates") -> int:
-        """Training epochs for t demonstrations in ``encoding`` under ``schedule`` (:data:`SCHEDULES`)."""
-        from dogsim.bc import default_epochs
+        """Training epochs for t demonstrations in ``encoding`` under ``schedule`` (:data:`dogsim.bc.SCHEDULES`)."""
+        return training_epochs(t, encoding, epochs=self.epochs, schedule=schedule,
+                               reference_demos=self.reference_demos)
 
-        epochs = default_epochs(encoding) if self.epochs is None else self.epochs
-        if schedule == "fixed":
-            return epochs
-        if schedule != "equal_updates":
-            raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
-        return max(epochs, math.ceil(epochs * self.reference_demos / t))
+    def evaluation(self) -> dict[str, int]:
+        """The evaluation every policy of the study gets: flock size, episodes, seed, time limit."""
+        return {"n_sheep": self.n_sheep, "eval_episodes": self.eval_episodes, "eval_seed": self.eval_seed,
+                "max_steps": self.max_steps}
 
 
-@dataclass
-class LearningCurveResult:
-    """What :func:`run` produced: ``config``, ``out``, ``tables``, ``figures``, ``summary``, ``seconds``."""
-
-    config: LearningCurveConfig
-    out: Path
-    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
-    figures: dict[str, Path] = field(default_factory=dict)
-    summary: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0
-
+#: the result of :func:`run` (the common :class:`studies._common.Result`)
+LearningCurveResult = Result
 
 
 # -- cells (module level: joblib workers import them) ---------------------------------------------
 
 
-def _key_path(cache: Path, spec: dict[str, Any]) -> Path:
-    return cache / f"{spec['kind']}_{spec['encoding']}_{spec['stopped']}_t{spec['t']}_s{spec['seed']}_{digest(spec)}.json"
+def _kind(recipe: CloningRecipe) -> str:
+    return "dagger" if recipe.dagger_rounds else "bc"
 
 
-def _evaluation(policy: Any, spec: dict[str, Any]) -> dict[str, Any]:
-    from dogsim.evaluate import evaluate
-
-    result = evaluate(policy, spec["n_sheep"], spec["eval_episodes"], spec["eval_seed"], spec["max_steps"])
-    return {
-        "success_rate": result.success_rate,
-        "n_success": result.n_success,
-        "success": [bool(s) for s in result.success],
-        "steps": [int(s) for s in result.steps],
-        "eval_seconds": result.seconds,
-    }
+def _key(recipe: CloningRecipe, evaluation: dict[str, int]) -> dict[str, Any]:
+    return {"version": CELL_VERSION, "recipe": json_ready(asdict(recipe)), **evaluation}
 
 
-def _train_cell(spec: dict[str, Any], cache: str) -> dict[str, Any]:
-    """Train (plain BC, or DAgger from the cached plain policy) and evaluate one cell; cached."""
-    from dogsim.bc import BCPolicy, dagger
-    from dogsim.demos import collect_demonstrations
-
-    cache_dir = Path(cache)
-    path = _key_path(cache_dir, spec)
-    stored = read_cell(path, spec, field="spec")
-    if stored is not None:
-        return {**stored, "cached": True}
-    started, cpu = time.perf_counter(), time.process_time()
-    demos = collect_demonstrations(
-        spec["n_sheep"], spec["t"], spec["seed"], encoding=spec["encoding"], stopped=spec["stopped"],
-        max_steps=spec["max_steps"],
-    )
-    rounds: list[dict[str, Any]] = []
-    if spec["kind"] == "bc":
-        policy = BCPolicy(
-            encoding=spec["encoding"], hidden_layer_sizes=tuple(spec["hidden_layer_sizes"]),
-            max_iter=spec["epochs"], random_state=spec["seed"],
-        ).fit(demos)
-        evaluation = _evaluation(policy, spec)
-    else:
-        base = _key_path(cache_dir, spec["base"]).with_suffix(".joblib")
-        policy = BCPolicy.load(base)
-
-        def after_round(entry: dict[str, Any]) -> None:
-            rounds.append({**entry, **_evaluation(policy, spec)})
-
-        dagger(
-            policy, demos, rounds=spec["rounds"], episodes_per_round=spec["episodes_per_round"],
-            epochs=spec["dagger_epochs"], seed=spec["seed"], stopped=spec["stopped"],
-            max_steps=spec["max_steps"], progress=after_round,
-        )
-        evaluation = {k: rounds[-1][k] for k in ("success_rate", "n_success", "success", "steps", "eval_seconds")}
-    policy.save(path.with_suffix(".joblib"))
-    cell = {
-        "spec": spec,
-        **evaluation,
-        "n_samples": int(policy.n_samples_fit_),
-        "epochs": int(policy.n_iter_),
-        "demo_samples": len(demos),
-        "rounds": rounds,
-        "seconds": time.perf_counter() - started,
-        "cpu_seconds": time.process_time() - cpu,
-    }
-    write_json_atomically(path, cell)
-    cell["cached"] = False
-    return cell
+def _cell_path(cache: Path, recipe: CloningRecipe, evaluation: dict[str, int]) -> Path:
+    """The cell's JSON; its policy is beside it, as ``.joblib``."""
+    tag = f"{_kind(recipe)}_{recipe.encoding}_{recipe.stopped}_t{recipe.n_demos}_s{recipe.seed}"
+    return cache / f"{tag}_{digest(_key(recipe, evaluation))}.json"
 
 
-def _specs(config: LearningCurveConfig) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    plain: list[dict[str, Any]] = []
+def _evaluation(policy: BCPolicy, evaluation: dict[str, int]) -> dict[str, Any]:
+    result = evaluate(policy, evaluation["n_sheep"], evaluation["eval_episodes"], evaluation["eval_seed"],
+                      evaluation["max_steps"])
+    return {"success_rate": result.success_rate, "n_success": result.n_success, "success": result.success.tolist(),
+            "steps": result.steps.tolist(), "eval_seconds": result.seconds}
+
+
+def _cell(recipe: CloningRecipe, evaluation: dict[str, int], cache: str) -> dict[str, Any]:
+    """Train one recipe (DAgger from its cached plain policy) and evaluate it (after every round); cached."""
+    path = _cell_path(Path(cache), recipe, evaluation)
+    policy_file = path.with_suffix(".joblib")
+
+    def compute() -> dict[str, Any]:
+        rounds: list[dict[str, Any]] = []
+        if recipe.dagger_rounds:
+            base = BCPolicy.load(_cell_path(Path(cache), recipe.plain, evaluation).with_suffix(".joblib"))
+            trained = recipe.train(base, progress=lambda entry: rounds.append({**entry, **_evaluation(base, evaluation)}))
+            result = {k: rounds[-1][k] for k in ("success_rate", "n_success", "success", "steps", "eval_seconds")}
+        else:
+            trained = recipe.train()
+            result = _evaluation(trained.policy, evaluation)
+        trained.policy.save(policy_file)
+        return {**result, "n_samples": int(trained.policy.n_samples_fit_), "epochs": int(trained.policy.n_iter_),
+                "rounds": rounds}
+
+    return cached_cell(path, _key(recipe, evaluation), compute, field="spec", files=(policy_file,))
+
+
+def recipes(config: LearningCurveConfig) -> tuple[list[CloningRecipe], list[CloningRecipe]]:
+    """The plain-cloning recipes of the curve (and of the stop-rule comparison), and the DAgger ones.
+
+    A recipe trained under both epoch schedules (t >= ``reference_demos``) is listed once.
+    """
+    plain: list[CloningRecipe] = []
     for encoding in config.encodings:
-        common = {
-            "version": CELL_VERSION,
-            "n_sheep": config.n_sheep,
-            "encoding": encoding,
-            "hidden_layer_sizes": list(config.hidden_layer_sizes),
-            "eval_episodes": config.eval_episodes,
-            "eval_seed": config.eval_seed,
-            "max_steps": config.max_steps,
-        }
+        common = {"encoding": encoding, "n_sheep": config.n_sheep, "hidden_layer_sizes": config.hidden_layer_sizes,
+                  "max_steps": config.max_steps}
         for schedule in SCHEDULES:
             for seed in config.seeds:
                 for t in config.demos:
-                    epochs = config.epochs_for(t, encoding, schedule)
-                    spec = {**common, "kind": "bc", "t": t, "seed": seed, "stopped": "keep", "epochs": epochs}
-                    if spec not in plain:  # at t >= reference_demos the two schedules are one cell
-                        plain.append(spec)
+                    recipe = CloningRecipe(**common, n_demos=t, seed=seed, epochs=config.epochs_for(t, encoding, schedule))
+                    if recipe not in plain:
+                        plain.append(recipe)
         for seed in config.stopped_seeds:
             t = config.dagger_demos
-            plain.append({**common, "kind": "bc", "t": t, "seed": seed, "stopped": "skip", "epochs": config.epochs_for(t, encoding)})
-    daggers: list[dict[str, Any]] = []
-    if config.dagger_rounds:
-        bases = [p for p in plain if p["t"] == config.dagger_demos]
-        for base in bases:
-            common = {k: base[k] for k in ("version", "n_sheep", "encoding", "hidden_layer_sizes", "eval_episodes",
-                                           "eval_seed", "max_steps")}
-            daggers.append(
-                {**common, "kind": "dagger", "t": base["t"], "seed": base["seed"], "stopped": base["stopped"],
-                 "rounds": config.dagger_rounds, "episodes_per_round": config.dagger_episodes,
-                 "dagger_epochs": config.dagger_epochs, "base": base}
-            )
+            plain.append(CloningRecipe(**common, n_demos=t, seed=seed, stopped="skip",
+                                       epochs=config.epochs_for(t, encoding)))
+    daggers = [
+        CloningRecipe(**{**asdict(base), "dagger_rounds": config.dagger_rounds, "dagger_sheep": config.n_sheep,
+                         "dagger_episodes": config.dagger_episodes, "dagger_epochs": config.dagger_epochs})
+        for base in plain if config.dagger_rounds and base.n_demos == config.dagger_demos
+    ]
     return plain, daggers
 
 
-def _run_cells(specs: list[dict[str, Any]], config: LearningCurveConfig, cache: Path, stage: str) -> list[dict[str, Any]]:
+def _run_cells(chosen: list[CloningRecipe], config: LearningCurveConfig, cache: Path, stage: str) -> list[dict[str, Any]]:
     def describe(cell: dict[str, Any]) -> str:
-        s = cell["spec"]
-        return (
-            f"{s['kind']} {s['encoding']} t={s['t']} seed={s['seed']} stopped={s['stopped']}: "
-            f"success {cell['success_rate']:.3f}"
-        )
+        r = cell["spec"]["recipe"]
+        kind = "dagger" if r["dagger_rounds"] else "bc"
+        return (f"{kind} {r['encoding']} t={r['n_demos']} seed={r['seed']} stopped={r['stopped']}: "
+                f"success {cell['success_rate']:.3f}")
 
-    arguments = [(spec, str(cache)) for spec in specs]
-    return run_cells("bc_learning_curve", _train_cell, arguments, config.n_jobs, config.verbose, stage, describe)
+    arguments = [(recipe, config.evaluation(), str(cache)) for recipe in chosen]
+    return run_cells(config.study, _cell, arguments, config.n_jobs, config.verbose, stage, describe)
 
 
 # -- tables and figures -------------------------------------------------------------------------
@@ -346,34 +297,33 @@ def cells_table(cells: Sequence[dict[str, Any]], config: LearningCurveConfig) ->
     """
     rows = []
     for cell in cells:
-        s = cell["spec"]
-        if s["kind"] == "bc":
-            entries = [
-                (0, cell, schedule) for schedule in SCHEDULES if config.epochs_for(s["t"], s["encoding"], schedule) == s["epochs"]
-            ]
+        r = cell["spec"]["recipe"]
+        kind = "dagger" if r["dagger_rounds"] else "bc"
+        if kind == "bc":
+            entries = [(0, cell, schedule) for schedule in SCHEDULES
+                       if config.epochs_for(r["n_demos"], r["encoding"], schedule) == r["epochs"]]
         else:
-            entries = [(r["round"], r, "dagger") for r in cell["rounds"]]
-        for r, entry, schedule in entries:
-            n = s["eval_episodes"]
-            k = int(entry["n_success"])
-            low, high = wilson_interval(k, n)
-            labelled = s["t"] + (r * s["episodes_per_round"] if s["kind"] == "dagger" else 0)
+            entries = [(entry["round"], entry, "dagger") for entry in cell["rounds"]]
+        for k, entry, schedule in entries:
+            n = cell["spec"]["eval_episodes"]
+            successes = int(entry["n_success"])
+            low, high = wilson_interval(successes, n)
             rows.append(
                 {
-                    "encoding": s["encoding"],
-                    "kind": s["kind"],
+                    "encoding": r["encoding"],
+                    "kind": kind,
                     "schedule": schedule,
-                    "stopped": s["stopped"],
-                    "t": s["t"],
-                    "dagger_round": r,
-                    "labelled_episodes": labelled,
-                    "seed": s["seed"],
-                    "success_rate": k / n,
-                    "error_rate": 1.0 - k / n,
+                    "stopped": r["stopped"],
+                    "t": r["n_demos"],
+                    "dagger_round": k,
+                    "labelled_episodes": r["n_demos"] + (k * r["dagger_episodes"] if kind == "dagger" else 0),
+                    "seed": r["seed"],
+                    "success_rate": successes / n,
+                    "error_rate": 1.0 - successes / n,
                     "ci95_low": low,
                     "ci95_high": high,
                     "n_samples": entry.get("n_samples", cell["n_samples"]),
-                    "epochs": cell["epochs"] if s["kind"] == "bc" else None,
+                    "epochs": cell["epochs"] if kind == "bc" else None,
                     "seconds": cell["seconds"],
                 }
             )
@@ -461,8 +411,7 @@ def learning_curve_figure(
 
 
 def _phase_curves(policy: Any, config: LearningCurveConfig) -> dict[str, Any]:
-    from dogsim.runner import run as run_episodes
-
+    """The distances of Fig. 3.3 over the evaluation episodes of ``policy`` (recorded), and its outcomes."""
     result = run_episodes(policy, config.n_sheep, config.eval_episodes, config.eval_seed, max_steps=config.max_steps, record=True)
     rec = result.recording
     assert rec is not None
@@ -474,8 +423,6 @@ def _phase_curves(policy: Any, config: LearningCurveConfig) -> dict[str, Any]:
 
 def phases_figure(phases: dict[str, dict[str, Any]], n_sheep: int, r_a: float) -> Figure:
     """Fig. 3.3: mean distances centre-to-furthest and centre-to-goal over time; a sample trajectory."""
-    from dogsim.evaluate import plot_episode
-
     rows = len(phases)
     figure = Figure(figsize=(14, 3.6 * rows))
     axes = figure.subplots(rows, 2, squeeze=False)
@@ -505,7 +452,7 @@ def _markdown(summary: dict[str, Any], curve: pd.DataFrame, stopped: pd.DataFram
     lines = [
         "# Learning curve of behavioural cloning (thesis Figs. 3.2, 3.3)",
         "",
-        f"{s['n_sheep']} sheep, network {tuple(s['hidden_layer_sizes'])}, training seeds {s['seeds']}, "
+        f"{s['n_sheep']} sheep, network {tuple(s['hidden_layer_sizes'])}, training seeds {tuple(s['seeds'])}, "
         f"epochs per schedule, encoding and t: {summary['epochs_per_t']}; "
         f"evaluation on {s['eval_episodes']} episodes of seed {s['eval_seed']} within {s['max_steps']} steps, the "
         f"same episodes for every policy. Heuristic on those episodes: success {m['heuristic_success']:.3f} "
@@ -551,33 +498,10 @@ def _markdown(summary: dict[str, Any], curve: pd.DataFrame, stopped: pd.DataFram
     return "\n".join(lines)
 
 
-def run(config: LearningCurveConfig | None = None) -> LearningCurveResult:
-    """Run the study (see the module docstring) and write its files."""
-    from dogsim.bc import BCPolicy
-    from dogsim.evaluate import evaluate
-    from dogsim.flock import FlockParams
 
-    started = time.perf_counter()
-    config = (LearningCurveConfig() if config is None else config).effective()
-    out = Path(config.out)
-    cache = out / "cache"
-    cache.mkdir(parents=True, exist_ok=True)
-    log("bc_learning_curve", config.verbose, f"t = {list(config.demos)}, seeds {list(config.seeds)}, {config.n_sheep} sheep, "
-                         f"encodings {list(config.encodings)}")
-    plain_specs, dagger_specs = _specs(config)
-    plain = _run_cells(plain_specs, config, cache, "plain behavioural cloning")
-    daggers = _run_cells(dagger_specs, config, cache, "DAgger")
-    cells = cells_table(plain + daggers, config)
-    curve = curve_table(cells)
-    fits: dict[str, dict[str, dict[str, Any]]] = {}
-    for encoding in config.encodings:
-        for schedule in SCHEDULES:
-            rows = curve[(curve["schedule"] == schedule) & (curve["encoding"] == encoding)]
-            fit = loglog_slope(rows["labelled_episodes"].to_numpy(), rows["error_mean"].to_numpy())
-            fits.setdefault(encoding, {})[schedule] = fit
-    heuristic = evaluate("heuristic", config.n_sheep, config.eval_episodes, config.eval_seed, config.max_steps)
-
-    stopped_rows = []
+def stopped_table(cells: pd.DataFrame, config: LearningCurveConfig) -> pd.DataFrame:
+    """Success at t = ``dagger_demos`` with the expert's stopped states kept and skipped, per encoding, seed and kind."""
+    rows = []
     for encoding in config.encodings:
         for seed in config.stopped_seeds:
             for kind in ("bc", "dagger"):
@@ -591,45 +515,83 @@ def run(config: LearningCurveConfig | None = None) -> LearningCurveResult:
                 for choice in ("keep", "skip"):
                     chosen = pick[pick["stopped"] == choice]
                     row[f"success_{choice}"] = float(chosen["success_rate"].iloc[0]) if not chosen.empty else math.nan
-                stopped_rows.append(row)
-    stopped = pd.DataFrame(stopped_rows)
+                rows.append(row)
+    return pd.DataFrame(rows)
 
+
+def _phases(config: LearningCurveConfig, cache: Path, plain: list[CloningRecipe], daggers: list[CloningRecipe],
+            out: Path) -> tuple[dict[str, Path], dict[str, dict[str, Any]]]:
+    """Fig. 3.3 per encoding (saved), and the mean distances at the start, middle and end of each phase curve."""
     first = config.seeds[0]
-    figures = {"learning_curve": out / "learning_curve.png"}
-    heuristic_phases = _phase_curves("heuristic", config)
-    phase_summary: dict[str, dict[str, Any]] = {}
+    heuristic = _phase_curves("heuristic", config)
+    figures: dict[str, Path] = {}
+    summary: dict[str, dict[str, Any]] = {}
     for encoding in config.encodings:
-        phases: dict[str, dict[str, Any]] = {"heuristic": heuristic_phases}
-        for spec in plain_specs:
-            if (spec["encoding"] == encoding and spec["seed"] == first and spec["stopped"] == "keep"
-                    and spec["t"] in config.phase_demos and spec["epochs"] == config.epochs_for(spec["t"], encoding, "fixed")):
-                policy = BCPolicy.load(_key_path(cache, spec).with_suffix(".joblib"))
-                phases[f"plain BC ({encoding}), {spec['t']} demonstrations"] = _phase_curves(policy, config)
-        for spec in dagger_specs:
-            if spec["encoding"] == encoding and spec["seed"] == first and spec["stopped"] == "keep":
-                policy = BCPolicy.load(_key_path(cache, spec).with_suffix(".joblib"))
-                name = f"BC + DAgger ({encoding}), {spec['t']} + {spec['rounds']}x{spec['episodes_per_round']} episodes"
+        phases: dict[str, dict[str, Any]] = {"heuristic": heuristic}
+        for recipe in plain:
+            if (recipe.encoding == encoding and recipe.seed == first and recipe.stopped == "keep"
+                    and recipe.n_demos in config.phase_demos
+                    and recipe.epochs == config.epochs_for(recipe.n_demos, encoding, "fixed")):
+                policy = BCPolicy.load(_cell_path(cache, recipe, config.evaluation()).with_suffix(".joblib"))
+                phases[f"plain BC ({encoding}), {recipe.n_demos} demonstrations"] = _phase_curves(policy, config)
+        for recipe in daggers:
+            if recipe.encoding == encoding and recipe.seed == first and recipe.stopped == "keep":
+                policy = BCPolicy.load(_cell_path(cache, recipe, config.evaluation()).with_suffix(".joblib"))
+                name = (f"BC + DAgger ({encoding}), {recipe.n_demos} + {recipe.dagger_rounds}x{recipe.dagger_episodes}"
+                        " episodes")
                 phases[name] = _phase_curves(policy, config)
         figures[f"phases_{encoding}"] = out / f"phases_{encoding}.png"
         phases_figure(phases, config.n_sheep, FlockParams().r_a).savefig(figures[f"phases_{encoding}"], dpi=80)
         for name, p in phases.items():
             mean_spread, mean_goal = p["spread"].mean(axis=1), p["goal"].mean(axis=1)
             middle = mean_spread.shape[0] // 2
-            phase_summary[name] = {
+            summary[name] = {
                 "success_rate": float(p["success"].mean()),
                 "mean_spread_start_mid_end": [float(mean_spread[i]) for i in (0, middle, -1)],
                 "mean_goal_distance_start_mid_end": [float(mean_goal[i]) for i in (0, middle, -1)],
             }
+    return figures, summary
+
+
+def run(config: LearningCurveConfig | None = None) -> Result:
+    """Run the study (see the module docstring) and write its files.
+
+    Returns
+    -------
+    Result
+        Tables ``"cells"``, ``"curve"`` and ``"stopped"``; figures ``"learning_curve"`` and
+        ``"phases_<encoding>"``.
+    """
+    config, out, clock = start(LearningCurveConfig, config)
+    cache = out / "cache"
+    cache.mkdir(parents=True, exist_ok=True)
+    config.log(f"t = {list(config.demos)}, seeds {list(config.seeds)}, {config.n_sheep} sheep, "
+               f"encodings {list(config.encodings)}")
+    plain_recipes, dagger_recipes = recipes(config)
+    trained = _run_cells(plain_recipes, config, cache, "plain behavioural cloning")
+    trained += _run_cells(dagger_recipes, config, cache, "DAgger")
+    cells = cells_table(trained, config)
+    curve = curve_table(cells)
+    fits: dict[str, dict[str, dict[str, Any]]] = {}
+    for encoding in config.encodings:
+        for schedule in SCHEDULES:
+            rows = curve[(curve["schedule"] == schedule) & (curve["encoding"] == encoding)]
+            fits.setdefault(encoding, {})[schedule] = loglog_slope(rows["labelled_episodes"].to_numpy(),
+                                                                   rows["error_mean"].to_numpy())
+    heuristic = evaluate("heuristic", config.n_sheep, config.eval_episodes, config.eval_seed, config.max_steps)
+    stopped = stopped_table(cells, config)
+    figures = {"learning_curve": out / "learning_curve.png"}
+    phase_figures, phase_summary = _phases(config, cache, plain_recipes, dagger_recipes, out)
+    figures.update(phase_figures)
 
     cells.to_csv(out / "cells.csv", index=False)
     curve.to_csv(out / "learning_curve.csv", index=False)
     stopped.to_csv(out / "stopped.csv", index=False)
     learning_curve_figure(cells, curve, fits, 1.0 - heuristic.success_rate).savefig(figures["learning_curve"], dpi=110)
 
-    seconds = time.perf_counter() - started
-    settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()}
+    seconds = clock()
     summary = {
-        "settings": settings,
+        "settings": config.record(),
         "epochs_per_t": {
             schedule: {e: {str(t): config.epochs_for(t, e, schedule) for t in config.demos} for e in config.encodings}
             for schedule in SCHEDULES
@@ -644,15 +606,26 @@ def run(config: LearningCurveConfig | None = None) -> LearningCurveResult:
         },
         "cells": json.loads(cells.to_json(orient="records")),
         "seconds": seconds,
-        "cell_cpu_seconds": float(sum(c["cpu_seconds"] for c in plain + daggers)),
+        "cell_cpu_seconds": float(sum(c["cpu_seconds"] for c in trained)),
     }
     write_summary(out, summary)
     (out / "report.md").write_text(_markdown(summary, curve, stopped))
     if config.verbose:
         print(curve.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     slopes = {f"{e} {k}": f["slope"] for e, by in fits.items() for k, f in by.items()}
-    log("bc_learning_curve", config.verbose, f"log-log slopes of plain BC: {slopes}; done in {seconds:.1f} s; files in {out}")
-    return LearningCurveResult(config, out, {"cells": cells, "curve": curve, "stopped": stopped}, figures, summary, seconds)
+    config.log(f"log-log slopes of plain BC: {slopes}; done in {seconds:.1f} s; files in {out}")
+    return Result(config, out, {"cells": cells, "curve": curve, "stopped": stopped}, figures, summary, seconds)
+
+
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The combined report's row: the log-log slope of plain cloning (fixed epochs) per encoding."""
+    fits = summary["measured"]["bc_fit"]
+    ours = "; ".join(
+        f"{encoding} {'n/a' if by['fixed']['slope'] is None else format(by['fixed']['slope'], '+.2f')}"
+        for encoding, by in fits.items()
+    )
+    return [("log-log slope of the error rate against demonstrations", fmt(summary["thesis"]["learning_curve_slope"], 1),
+             ours)]
 
 
 #: the reduced sizes of ``python -m studies reproduce --quick`` (``make run``): both encodings at
@@ -665,67 +638,33 @@ REDUCED = {
     "stopped_seeds": (),
 }
 
-
-def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> LearningCurveResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "bc_learning_curve"``.
-
-    ``quick`` runs the sizes of :data:`REDUCED`, else the thesis's.
-    """
-    sizes = REDUCED if quick else {}
-    return run(LearningCurveConfig(out=Path(out) / "bc_learning_curve", n_jobs=n_jobs, verbose=verbose, **sizes))
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m studies.bc_learning_curve",
-        description="Error rate of behavioural cloning against the number of demonstrations (thesis Fig. 3.2).",
-    )
-    parser.add_argument("--out", default="results/bc_learning_curve", metavar="DIR")
-    parser.add_argument("--quick", action="store_true", help="a tiny version (for tests)")
-    parser.add_argument("--demos", type=int, nargs="+", default=list(LearningCurveConfig.demos), metavar="T")
-    parser.add_argument("--seeds", type=int, nargs="+", default=list(LearningCurveConfig.seeds))
-    parser.add_argument("--sheep", type=int, default=25)
-    parser.add_argument("--encodings", nargs="+", default=list(LearningCurveConfig.encodings))
-    parser.add_argument("--epochs", type=int, default=LearningCurveConfig.epochs)
-    parser.add_argument("--eval-episodes", type=int, default=125)
-    parser.add_argument("--eval-seed", type=int, default=1000)
-    parser.add_argument("--dagger-rounds", type=int, default=4)
-    parser.add_argument("--n-jobs", type=int, default=2)
-    parser.add_argument("--quiet", action="store_true")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on refused input)."""
-    args = build_parser().parse_args(argv)
-    try:
-        run(
-            LearningCurveConfig(
-                out=args.out, demos=tuple(args.demos), seeds=tuple(args.seeds), n_sheep=args.sheep,
-                encodings=tuple(args.encodings), epochs=args.epochs, eval_episodes=args.eval_episodes,
-                eval_seed=args.eval_seed, dagger_rounds=args.dagger_rounds, n_jobs=args.n_jobs,
-                quick=args.quick, verbose=not args.quiet,
-            )
-        )
-    except ValueError as error:
-        print(f"studies.bc_learning_curve: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+#: the study's definition: its command line and ``python -m studies reproduce`` entry
+STUDY = StudyDefinition(
+    LearningCurveConfig, run, headline_rows,
+    description="Error rate of behavioural cloning against the number of demonstrations (thesis Fig. 3.2).",
+    quick_reproduction=REDUCED,
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
 
 
 __all__ = [
+    "REDUCED",
+    "STUDY",
     "THESIS",
     "LearningCurveConfig",
     "LearningCurveResult",
-    "build_parser",
     "cells_table",
     "curve_table",
+    "headline_rows",
     "learning_curve_figure",
     "loglog_slope",
     "main",
     "phases_figure",
+    "recipes",
     "reproduce",
     "run",
+    "stopped_table",
 ]
 
 if __name__ == "__main__":  # pragma: no cover
