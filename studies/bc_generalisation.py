@@ -7,9 +7,9 @@
         dagger-relative] [--limit-sizes 3 10 25 50 85] [--seed 0] [--eval-seed 1000] [--n-jobs 2]
         [--quiet]
 
-Policy kinds. ``bc-<encoding>``: plain behavioural cloning, :data:`dogsim.bc.DEFAULT_EPOCHS`
-epochs (80 for the thesis encoding, 20 for the relative one) on 125 demonstrations of the
-heuristic dog (episodes 0..124 of the training seed, :func:`dogsim.demos.collect_demonstrations`);
+Policy kinds, each a :class:`dogsim.bc.CloningRecipe`. ``bc-<encoding>``: plain behavioural
+cloning, :data:`dogsim.bc.DEFAULT_EPOCHS` epochs (80 for the thesis encoding, 20 for the relative
+one) on 125 demonstrations of the heuristic dog (episodes 0..124 of the training seed);
 ``dagger-<encoding>``: that policy, then DAgger (:func:`dogsim.bc.dagger`): 4 rounds in which it
 drives 40 episodes (later episodes of the training seed), the heuristic labels the states it
 visits, and it is trained 5 more epochs on everything. Encodings: ``thesis`` (the ten values of
@@ -27,46 +27,56 @@ Experiments.
   N_train = 3..85 sheep; (Fig. 3.6) demonstrations and training both with N sheep. Tested on
   3..85 sheep.
 
-Evaluation: the same 125 episodes (seed 1000, which no training uses) per flock size for every
-policy and for the heuristic, at most 500 steps; success rates with 95 % Wilson intervals, and the
-paired difference learner - heuristic on those episodes with a 95 % normal interval.
+Evaluation (:func:`dogsim.evaluate.evaluate`): the same 125 episodes (seed 1000, which no
+training uses) per flock size for every policy and for the heuristic, at most 500 steps; success
+rates with 95 % Wilson intervals, and the paired difference learner - heuristic on those episodes
+with a 95 % normal interval (:func:`dogsim.evaluate.paired_difference`).
 
 Files in ``--out`` (default ``results/bc_generalisation``): ``evaluations.csv`` (one row per
 policy and test size), ``comparison.csv`` (kinds x test sizes for training with 25 sheep),
 ``fig3_4.png``, ``fig3_5.png``, ``fig3_6.png``, ``summary.json`` (settings, the thesis's claims
-beside the measured numbers, the targets, run time), ``report.md``; ``cache/`` holds every
-trained policy (``.joblib`` and ``.json``) and every evaluation, so an interrupted run resumes.
-
-Run time with the defaults on 2 cores: see ``summary.json`` (``seconds``, and the CPU seconds of
-the cells).
+beside the measured numbers, the targets), ``run.json`` (times), ``report.md``; ``cache/`` holds
+every trained policy (``.joblib`` and ``.json``) and every evaluation, so an interrupted run
+resumes. The measured numbers are on the study's page, ``docs/studies/bc_generalisation.md``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
-import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from dogsim.evaluate import wilson_interval
+from dogsim.bc import BCPolicy, CloningRecipe, training_epochs
+from dogsim.encodings import ENCODINGS
+from dogsim.evaluate import evaluate, paired_difference, wilson_interval
 from studies._common import (
+    Result,
+    StudyConfig,
+    StudyDefinition,
     digest,
-    log,
+    fmt,
+    json_ready,
     markdown_table,
-    read_cell,
+    non_negative_int,
+    nonzero_int,
+    optional,
+    positive_int,
+    positive_ints,
     run_cells,
-    write_json_atomically,
+    sequence_of,
+    setting,
+    start,
     write_summary,
 )
+from studies._common.cells import cached_cell
 
 #: the thesis's statements (sections 3.4.1-3.4.2) beside which the numbers are reported
 THESIS = {
@@ -83,19 +93,21 @@ THESIS = {
         "more sheep improve performance, but only marginally beyond some size (Fig. 3.6)"
     ),
 }
+#: the policy kinds: plain cloning or DAgger, with either encoding
 KINDS = ("bc-thesis", "bc-relative", "dagger-thesis", "dagger-relative")
 #: bump when a cell's computation changes
-CELL_VERSION = 2
+CELL_VERSION = 3
 
 
 @dataclass(frozen=True)
-class GeneralisationConfig:
-    """Settings of the generalisation study (see the module docstring).
+class GeneralisationConfig(StudyConfig):
+    """Settings of the generalisation study (each field's help is its option's in ``--help``).
 
     Parameters
     ----------
-    out : str or Path, default "results/bc_generalisation"
     train_sizes : tuple of int, default (25, 30, 40)
+        Flock sizes of the training (Fig. 3.4); the first is the reference of the comparison
+        and of the demonstrations of Fig. 3.5.
     test_sizes : tuple of int, default (5, 10, 25, 50, 70, 100, 150)
     kinds : tuple of str, default all four of :data:`KINDS`
     n_demos : int, default 125
@@ -103,9 +115,10 @@ class GeneralisationConfig:
         Training seed (demonstrations, DAgger episodes, network initialisation).
     eval_episodes : int, default 125
     eval_seed : int, default 1000
+        Must differ from ``seed``.
     max_steps : int, default 500
     epochs : int or None, default None
-        Epochs of plain BC; None: :func:`dogsim.bc.default_epochs` of each encoding.
+        Epochs of plain cloning; None: :func:`dogsim.bc.default_epochs` of each encoding.
     hidden_layer_sizes : tuple of int, default (256, 256, 64)
     dagger_rounds, dagger_episodes, dagger_epochs : int, default 4, 40, 5
     limit_sizes : tuple of int, default (3, 10, 25, 50, 85)
@@ -113,227 +126,166 @@ class GeneralisationConfig:
     limit_test_sizes : tuple of int, default (3, 5, 10, 25, 50, 85)
     limit_encoding : str, default "thesis"
     n_jobs : int, default 2
-    quick : bool, default False
-        A tiny version for tests.
-    verbose : bool, default True
+        joblib workers (one BLAS thread each); the numbers do not depend on it.
+    out, quick, verbose
+        As in :class:`~studies._common.StudyConfig` (``out`` default
+        ``results/bc_generalisation``); quick mode is a tiny version for tests.
     """
 
-    out: str | Path = "results/bc_generalisation"
-    train_sizes: tuple[int, ...] = (25, 30, 40)
-    test_sizes: tuple[int, ...] = (5, 10, 25, 50, 70, 100, 150)
-    kinds: tuple[str, ...] = KINDS
-    n_demos: int = 125
-    seed: int = 0
-    eval_episodes: int = 125
-    eval_seed: int = 1000
-    max_steps: int = 500
-    epochs: int | None = None
-    hidden_layer_sizes: tuple[int, ...] = (256, 256, 64)
-    dagger_rounds: int = 4
-    dagger_episodes: int = 40
-    dagger_epochs: int = 5
-    limit_sizes: tuple[int, ...] = (3, 10, 25, 50, 85)
-    limit_test_sizes: tuple[int, ...] = (3, 5, 10, 25, 50, 85)
-    limit_encoding: str = "thesis"
-    n_jobs: int = 2
-    quick: bool = False
-    verbose: bool = True
+    study: ClassVar[str] = "bc_generalisation"
 
-    def effective(self) -> GeneralisationConfig:
-        """The settings actually run (``quick`` applied), checked."""
-        config = self
-        if self.quick:
-            config = replace(
-                self, train_sizes=(6, 8), test_sizes=(4, 6), n_demos=2, eval_episodes=4, max_steps=40,
-                epochs=1, hidden_layer_sizes=(16,), dagger_rounds=1, dagger_episodes=2, dagger_epochs=1,
-                limit_sizes=(3, 6), limit_test_sizes=(3, 6), quick=False,
-            )
-        config.validate()
-        return config
+    train_sizes: tuple[int, ...] = setting(
+        (25, 30, 40), quick=(6, 8), metavar="N", check=positive_ints,
+        help="flock sizes of the training (Fig. 3.4); the first is the reference of the comparison and of Fig. 3.5",
+    )
+    test_sizes: tuple[int, ...] = setting((5, 10, 25, 50, 70, 100, 150), quick=(4, 6), metavar="N", check=positive_ints,
+                                          help="flock sizes of the tests (Fig. 3.4)")
+    kinds: tuple[str, ...] = setting(KINDS, choices=KINDS,
+                                     help="policy kinds: plain cloning (bc) or DAgger, with either encoding")
+    n_demos: int = setting(125, quick=2, check=positive_int, help="demonstration episodes of every policy")
+    seed: int = setting(0, check=non_negative_int,
+                        help="training seed (demonstrations, DAgger episodes, network initialisation)")
+    eval_episodes: int = setting(125, quick=4, check=positive_int,
+                                 help="evaluation episodes per flock size, the same for every policy and the heuristic")
+    eval_seed: int = setting(1000, check=non_negative_int,
+                             help="seed of the evaluation episodes; not the training seed")
+    max_steps: int = setting(500, quick=40, metavar="STEPS", check=positive_int,
+                             help="time limit of every episode (demonstrations, DAgger, evaluation)")
+    epochs: int | None = setting(None, quick=1, check=optional(positive_int),
+                                 help="epochs of plain cloning (default: dogsim.bc.default_epochs of each encoding, "
+                                      "80 thesis, 20 relative)")
+    hidden_layer_sizes: tuple[int, ...] = setting((256, 256, 64), quick=(16,), metavar="UNITS", check=positive_ints,
+                                                  help="hidden layers of the network")
+    dagger_rounds: int = setting(4, quick=1, check=positive_int, help="DAgger rounds")
+    dagger_episodes: int = setting(40, quick=2, check=positive_int, help="learner episodes per DAgger round")
+    dagger_epochs: int = setting(5, quick=1, check=positive_int, help="training epochs after each DAgger round")
+    limit_sizes: tuple[int, ...] = setting(
+        (3, 10, 25, 50, 85), quick=(3, 6), nargs="*", metavar="N", check=sequence_of(positive_int, empty=True),
+        help="N_train of the limiting conditions (Figs. 3.5, 3.6); none to skip them",
+    )
+    limit_test_sizes: tuple[int, ...] = setting(
+        (3, 5, 10, 25, 50, 85), quick=(3, 6), nargs="*", metavar="N", check=sequence_of(positive_int, empty=True),
+        help="flock sizes of the tests of the limiting conditions",
+    )
+    limit_encoding: str = setting("thesis", choices=tuple(ENCODINGS),
+                                  help="encoding of the limiting conditions' DAgger policies")
+    n_jobs: int = setting(2, check=nonzero_int,
+                          help="joblib workers (one BLAS thread each); the numbers do not depend on them")
 
-    def validate(self) -> None:
-        """Raise ValueError naming the setting that is out of range."""
-        from dogsim.encodings import get_encoding
-
-        for name in ("train_sizes", "test_sizes", "hidden_layer_sizes"):
-            values = getattr(self, name)
-            if not values or any(isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1 for v in values):
-                raise ValueError(f"{name} must be a non-empty tuple of positive integers, got {values!r}")
-        for name in ("limit_sizes", "limit_test_sizes"):
-            values = getattr(self, name)
-            if any(isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1 for v in values):
-                raise ValueError(f"{name} must be a tuple of positive integers, got {values!r}")
+    def check(self) -> None:
+        """The rules between settings: test sizes for the limiting conditions, a separate evaluation seed."""
         if self.limit_sizes and not self.limit_test_sizes:
             raise ValueError("limit_test_sizes must not be empty when limit_sizes is given")
-        unknown = [k for k in self.kinds if k not in KINDS]
-        if not self.kinds or unknown:
-            raise ValueError(f"kinds must be a non-empty tuple of {list(KINDS)}, got {list(self.kinds)}")
-        if self.epochs is not None and (isinstance(self.epochs, bool) or not isinstance(self.epochs, int) or self.epochs < 1):
-            raise ValueError(f"epochs must be None or a positive integer, got {self.epochs!r}")
-        for name in ("n_demos", "eval_episodes", "max_steps", "dagger_rounds", "dagger_episodes",
-                     "dagger_epochs", "n_jobs"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        for name in ("seed", "eval_seed"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
         if self.seed == self.eval_seed:
             raise ValueError(f"eval_seed must differ from the training seed {self.seed}, got {self.eval_seed}")
-        get_encoding(self.limit_encoding)
+
+    def recipe(self, encoding: str, demo_sheep: int, dagger_sheep: int | None = None) -> CloningRecipe:
+        """The policy of ``encoding`` cloned from demonstrations with ``demo_sheep`` sheep; with
+        ``dagger_sheep``, then DAgger with that many sheep (the plain one's settings otherwise)."""
+        recipe = CloningRecipe(
+            encoding=encoding, n_sheep=demo_sheep, n_demos=self.n_demos, seed=self.seed,
+            epochs=training_epochs(self.n_demos, encoding, epochs=self.epochs),
+            hidden_layer_sizes=self.hidden_layer_sizes, max_steps=self.max_steps,
+        )
+        if dagger_sheep is None:
+            return recipe
+        return CloningRecipe(**{**asdict(recipe), "dagger_rounds": self.dagger_rounds, "dagger_sheep": dagger_sheep,
+                                "dagger_episodes": self.dagger_episodes, "dagger_epochs": self.dagger_epochs})
+
+    def evaluation(self) -> dict[str, int]:
+        """The evaluation of every policy and the heuristic, per flock size: episodes, seed, time limit."""
+        return {"version": CELL_VERSION, "eval_episodes": self.eval_episodes, "eval_seed": self.eval_seed,
+                "max_steps": self.max_steps}
 
 
-@dataclass
-class GeneralisationResult:
-    """What :func:`run` produced: ``config``, ``out``, ``tables``, ``figures``, ``summary``, ``seconds``."""
-
-    config: GeneralisationConfig
-    out: Path
-    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
-    figures: dict[str, Path] = field(default_factory=dict)
-    summary: dict[str, Any] = field(default_factory=dict)
-    seconds: float = 0.0
-
+#: the result of :func:`run` (the common :class:`studies._common.Result`)
+GeneralisationResult = Result
 
 
 # -- policies and evaluations (module level: joblib workers import them) --------------------------
 
 
-def policy_name(spec: dict[str, Any]) -> str:
+def policy_name(recipe: CloningRecipe) -> str:
     """A readable name: ``dagger-thesis d25 e50`` (demonstrations with 25 sheep, training with 50)."""
-    text = f"{spec['kind']}-{spec['encoding']} d{spec['demo_sheep']}"
-    return text + (f" e{spec['env_sheep']}" if spec["kind"] == "dagger" else "")
+    if not recipe.dagger_rounds:
+        return f"bc-{recipe.encoding} d{recipe.n_sheep}"
+    return f"dagger-{recipe.encoding} d{recipe.n_sheep} e{recipe.dagger_sheep or recipe.n_sheep}"
 
 
-def _policy_path(cache: Path, spec: dict[str, Any]) -> Path:
-    tag = policy_name(spec).replace(" ", "_")
-    return cache / f"policy_{tag}_{digest(spec)}.joblib"
+def _key(recipe: CloningRecipe) -> dict[str, Any]:
+    return {"version": CELL_VERSION, "recipe": json_ready(asdict(recipe))}
 
 
-def _train_policy(spec: dict[str, Any], cache: str) -> dict[str, Any]:
-    """Train one policy (plain BC, or DAgger from its cached plain base); cached on disk."""
-    from dogsim.bc import BCPolicy, dagger
-    from dogsim.demos import collect_demonstrations
-
-    path = _policy_path(Path(cache), spec)
-    info = path.with_suffix(".json")
-    stored = read_cell(info, spec, field="spec") if path.is_file() else None
-    if stored is not None:
-        return {**stored, "cached": True}
-    started, cpu = time.perf_counter(), time.process_time()
-    history: list[dict[str, Any]] = []
-    demos = collect_demonstrations(
-        spec["demo_sheep"], spec["n_demos"], spec["seed"], encoding=spec["encoding"], max_steps=spec["max_steps"]
-    )
-    if spec["kind"] == "bc":
-        policy = BCPolicy(
-            encoding=spec["encoding"], hidden_layer_sizes=tuple(spec["hidden_layer_sizes"]),
-            max_iter=spec["epochs"], random_state=spec["seed"],
-        ).fit(demos)
-    else:
-        policy = BCPolicy.load(_policy_path(Path(cache), spec["base"]))
-        history = dagger(
-            policy, demos, rounds=spec["rounds"], n_sheep=spec["env_sheep"],
-            episodes_per_round=spec["episodes_per_round"], epochs=spec["dagger_epochs"], seed=spec["seed"],
-            max_steps=spec["max_steps"],
-        ).history
-    path.parent.mkdir(parents=True, exist_ok=True)
-    policy.save(path)
-    record = {
-        "spec": spec,
-        "name": policy_name(spec),
-        "n_samples": int(policy.n_samples_fit_),
-        "epochs": int(policy.n_iter_),
-        "dagger": history,
-        "seconds": time.perf_counter() - started,
-        "cpu_seconds": time.process_time() - cpu,
-    }
-    write_json_atomically(info, record)
-    return {**record, "cached": False}
+def _policy_path(cache: Path, recipe: CloningRecipe) -> Path:
+    tag = policy_name(recipe).replace(" ", "_")
+    return cache / f"policy_{tag}_{digest(_key(recipe))}.joblib"
 
 
-def _evaluate_cell(policy_spec: dict[str, Any] | None, n_sheep: int, settings: dict[str, Any], cache: str) -> dict[str, Any]:
+def _train_policy(recipe: CloningRecipe, cache: str) -> dict[str, Any]:
+    """Train one policy (DAgger from its cached plain stage); cached on disk, beside its record."""
+    path = _policy_path(Path(cache), recipe)
+
+    def compute() -> dict[str, Any]:
+        trained = recipe.train(_policy_path(Path(cache), recipe.plain) if recipe.dagger_rounds else None)
+        trained.policy.save(path)
+        return {"name": policy_name(recipe), "n_samples": int(trained.policy.n_samples_fit_),
+                "epochs": int(trained.policy.n_iter_), "dagger": trained.history}
+
+    return cached_cell(path.with_suffix(".json"), _key(recipe), compute, field="spec", files=(path,))
+
+
+def _evaluate_cell(recipe: CloningRecipe | None, n_sheep: int, settings: dict[str, Any], cache: str) -> dict[str, Any]:
     """Evaluate one policy (None: the heuristic) on one flock size; cached on disk."""
-    from dogsim.bc import BCPolicy
-    from dogsim.evaluate import evaluate
+    key = {"policy": None if recipe is None else _key(recipe), "n_sheep": n_sheep, **settings}
+    name = "heuristic" if recipe is None else policy_name(recipe)
 
-    key = {"policy": policy_spec, "n_sheep": n_sheep, **settings}
-    name = "heuristic" if policy_spec is None else policy_name(policy_spec)
+    def compute() -> dict[str, Any]:
+        policy: Any = "heuristic" if recipe is None else BCPolicy.load(_policy_path(Path(cache), recipe))
+        result = evaluate(policy, n_sheep, settings["eval_episodes"], settings["eval_seed"], settings["max_steps"])
+        return {"name": name, "n_sheep": n_sheep, "success": result.success.tolist(), "steps": result.steps.tolist()}
+
     path = Path(cache) / f"eval_{name.replace(' ', '_')}_n{n_sheep}_{digest(key)}.json"
-    stored = read_cell(path, key)
-    if stored is not None:
-        return {**stored, "cached": True}
-    started, cpu = time.perf_counter(), time.process_time()
-    policy: Any = "heuristic" if policy_spec is None else BCPolicy.load(_policy_path(Path(cache), policy_spec))
-    result = evaluate(policy, n_sheep, settings["eval_episodes"], settings["eval_seed"], settings["max_steps"])
-    record = {
-        "key": key,
-        "name": name,
-        "n_sheep": n_sheep,
-        "success": [bool(s) for s in result.success],
-        "steps": [int(s) for s in result.steps],
-        "seconds": time.perf_counter() - started,
-        "cpu_seconds": time.process_time() - cpu,
-    }
-    write_json_atomically(path, record)
-    return {**record, "cached": False}
+    return cached_cell(path, key, compute)
 
 
-def _policy_specs(config: GeneralisationConfig) -> dict[str, Any]:
-    """The policies to train, by role: ``fig3_4`` (kind, N) and the limiting conditions."""
-    from dogsim.bc import default_epochs
+def policies(config: GeneralisationConfig) -> dict[str, Any]:
+    """The policies to train, by role: ``fig3_4`` by (kind, N), ``fig3_5`` and ``fig3_6`` by N_train.
 
-    common = {
-        "version": CELL_VERSION,
-        "n_demos": config.n_demos,
-        "seed": config.seed,
-        "max_steps": config.max_steps,
-        "hidden_layer_sizes": list(config.hidden_layer_sizes),
-    }
-
-    def plain(encoding: str, n: int) -> dict[str, Any]:
-        epochs = default_epochs(encoding) if config.epochs is None else config.epochs
-        return {**common, "kind": "bc", "encoding": encoding, "demo_sheep": n, "epochs": epochs}
-
-    def dagger(encoding: str, demo_n: int, env_n: int) -> dict[str, Any]:
-        return {
-            **common, "kind": "dagger", "encoding": encoding, "demo_sheep": demo_n, "env_sheep": env_n,
-            "rounds": config.dagger_rounds, "episodes_per_round": config.dagger_episodes,
-            "dagger_epochs": config.dagger_epochs, "base": plain(encoding, demo_n),
-        }
-
-    fig34: dict[tuple[str, int], dict[str, Any]] = {}
+    ``reference_sheep`` is the first training size: the comparison's, and the demonstrations' of
+    Fig. 3.5.
+    """
+    fig34: dict[tuple[str, int], CloningRecipe] = {}
     for kind in config.kinds:
         method, encoding = kind.split("-", 1)
         for n in config.train_sizes:
-            fig34[(kind, n)] = plain(encoding, n) if method == "bc" else dagger(encoding, n, n)
+            fig34[(kind, n)] = config.recipe(encoding, n) if method == "bc" else config.recipe(encoding, n, n)
     reference = config.train_sizes[0]
-    fig35 = {n: dagger(config.limit_encoding, reference, n) for n in config.limit_sizes}
-    fig36 = {n: dagger(config.limit_encoding, n, n) for n in config.limit_sizes}
+    fig35 = {n: config.recipe(config.limit_encoding, reference, n) for n in config.limit_sizes}
+    fig36 = {n: config.recipe(config.limit_encoding, n, n) for n in config.limit_sizes}
     return {"fig3_4": fig34, "fig3_5": fig35, "fig3_6": fig36, "reference_sheep": reference}
 
 
 def _cells(function: Any, argument_lists: list[tuple[Any, ...]], config: GeneralisationConfig, stage: str,
            describe: Any) -> list[dict[str, Any]]:
-    return run_cells("bc_generalisation", function, argument_lists, config.n_jobs, config.verbose, stage, describe)
+    return run_cells(config.study, function, argument_lists, config.n_jobs, config.verbose, stage, describe)
 
 
-def _unique(specs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    seen: dict[str, dict[str, Any]] = {}
-    for spec in specs:
-        seen.setdefault(digest(spec), spec)
-    return list(seen.values())
+def _train(config: GeneralisationConfig, wanted: Sequence[CloningRecipe], cache: Path) -> list[dict[str, Any]]:
+    """Train every wanted policy once: the plain stages first, then the DAgger ones."""
+    trained = list(dict.fromkeys(wanted))
+    plain = list(dict.fromkeys(recipe.plain for recipe in trained))
+    daggers = [recipe for recipe in trained if recipe.dagger_rounds]
+    config.log(f"{len(plain)} plain and {len(daggers)} DAgger policies; seed {config.seed}, "
+               f"evaluation seed {config.eval_seed}")
+
+    def describe(record: dict[str, Any]) -> str:
+        return f"{record['name']}: {record['n_samples']} samples, {record['epochs']} epochs"
+
+    records = _cells(_train_policy, [(r, str(cache)) for r in plain], config, "plain behavioural cloning", describe)
+    return records + _cells(_train_policy, [(r, str(cache)) for r in daggers], config, "DAgger", describe)
 
 
 # -- tables and figures ---------------------------------------------------------------------------
-
-
-def _paired(learner: np.ndarray, heuristic: np.ndarray) -> tuple[float, float, float]:
-    difference = learner.astype(float) - heuristic.astype(float)
-    mean = float(difference.mean())
-    half = 1.959963984540054 * float(difference.std(ddof=1)) / math.sqrt(difference.size) if difference.size > 1 else math.nan
-    return mean, mean - half, mean + half
 
 
 def evaluation_table(evaluations: dict[tuple[str, int], dict[str, Any]], heuristic: dict[int, dict[str, Any]]) -> pd.DataFrame:
@@ -344,7 +296,7 @@ def evaluation_table(evaluations: dict[tuple[str, int], dict[str, Any]], heurist
         expert = np.asarray(heuristic[n]["success"], dtype=bool)
         k = int(success.sum())
         low, high = wilson_interval(k, success.size)
-        diff, diff_low, diff_high = _paired(success, expert)
+        diff, diff_low, diff_high = paired_difference(success, expert)
         rows.append(
             {
                 "policy": name,
@@ -408,69 +360,51 @@ def success_figure(
     return figure
 
 
-def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
-    """Run the study (see the module docstring) and write its files."""
-    started = time.perf_counter()
-    config = (GeneralisationConfig() if config is None else config).effective()
-    out = Path(config.out)
-    cache = out / "cache"
-    cache.mkdir(parents=True, exist_ok=True)
-    roles = _policy_specs(config)
-    wanted: list[tuple[dict[str, Any], tuple[int, ...]]] = [(s, config.test_sizes) for s in roles["fig3_4"].values()]
-    wanted += [(s, config.limit_test_sizes) for s in (*roles["fig3_5"].values(), *roles["fig3_6"].values())]
-    trained = _unique([s for s, _ in wanted])
-    plain = _unique([s if s["kind"] == "bc" else s["base"] for s in trained])
-    daggers = [s for s in trained if s["kind"] == "dagger"]
-    log("bc_generalisation", config.verbose, f"{len(plain)} plain and {len(daggers)} DAgger policies; seed {config.seed}, evaluation seed {config.eval_seed}")
 
-    def describe_policy(record: dict[str, Any]) -> str:
-        return f"{record['name']}: {record['n_samples']} samples, {record['epochs']} epochs"
 
-    records = _cells(_train_policy, [(s, str(cache)) for s in plain], config, "plain behavioural cloning", describe_policy)
-    records += _cells(_train_policy, [(s, str(cache)) for s in daggers], config, "DAgger", describe_policy)
-
-    settings = {"version": CELL_VERSION, "eval_episodes": config.eval_episodes, "eval_seed": config.eval_seed,
-                "max_steps": config.max_steps}
-    cells: dict[tuple[str, int], tuple[dict[str, Any] | None, int]] = {}
-    for spec, sizes in wanted:
+def _evaluate(config: GeneralisationConfig, roles: dict[str, Any], cache: Path) -> list[dict[str, Any]]:
+    """Every policy on its test sizes and the heuristic on all of them, the longest evaluations first."""
+    wanted = [(r, config.test_sizes) for r in roles["fig3_4"].values()]
+    wanted += [(r, config.limit_test_sizes) for r in (*roles["fig3_5"].values(), *roles["fig3_6"].values())]
+    cells: dict[tuple[str, int], tuple[CloningRecipe | None, int]] = {}
+    for recipe, sizes in wanted:
         for n in sizes:
-            cells[(policy_name(spec), n)] = (spec, n)
+            cells[(policy_name(recipe), n)] = (recipe, n)
     for n in sorted(set(config.test_sizes) | set(config.limit_test_sizes if config.limit_sizes else ())):
         cells[("heuristic", n)] = (None, n)
     # the long evaluations first, so that the workers finish together
     order = sorted(cells.values(), key=lambda c: -c[1])
-    evaluated = _cells(
-        _evaluate_cell, [(spec, n, settings, str(cache)) for spec, n in order], config, "evaluation",
+    return _cells(
+        _evaluate_cell, [(recipe, n, config.evaluation(), str(cache)) for recipe, n in order], config, "evaluation",
         lambda r: f"{r['name']} on {r['n_sheep']} sheep: success {np.mean(r['success']):.3f}",
     )
-    heuristic = {r["n_sheep"]: r for r in evaluated if r["name"] == "heuristic"}
-    learners = {(r["name"], r["n_sheep"]): r for r in evaluated if r["name"] != "heuristic"}
-    table = evaluation_table(learners, heuristic)
 
+
+def _figures(config: GeneralisationConfig, roles: dict[str, Any], table: pd.DataFrame, out: Path) -> dict[str, Path]:
+    """Figs. 3.4 (one panel per training size) and, with limiting conditions, 3.5 and 3.6; saved."""
     reference = roles["reference_sheep"]
     names34 = {f"trained with {n} sheep": {kind: policy_name(roles["fig3_4"][(kind, n)]) for kind in config.kinds}
                for n in config.train_sizes}
-    comparison = comparison_table(table[table["test_sheep"].isin(config.test_sizes)], names34[f"trained with {reference} sheep"])
-    figures = {"fig3_4": out / "fig3_4.png"}
-    success_figure(table, names34, "Generalisation to other flock sizes (thesis Fig. 3.4)", config.test_sizes).savefig(
-        figures["fig3_4"], dpi=100
-    )
+    panels = [("fig3_4", names34, "Generalisation to other flock sizes (thesis Fig. 3.4)", config.test_sizes)]
     if config.limit_sizes:
-        names35 = {f"N_train={n}": policy_name(s) for n, s in sorted(roles["fig3_5"].items())}
-        names36 = {f"N={n}": policy_name(s) for n, s in sorted(roles["fig3_6"].items())}
-        figures["fig3_5"] = out / "fig3_5.png"
-        figures["fig3_6"] = out / "fig3_6.png"
-        success_figure(
-            table, {f"demonstrations with {reference} sheep, DAgger with N_train ({config.limit_encoding})": names35},
-            "Limiting conditions (thesis Fig. 3.5)", config.limit_test_sizes,
-        ).savefig(figures["fig3_5"], dpi=100)
-        success_figure(
-            table, {f"demonstrations and DAgger both with N sheep ({config.limit_encoding})": names36},
-            "Limiting conditions (thesis Fig. 3.6)", config.limit_test_sizes,
-        ).savefig(figures["fig3_6"], dpi=100)
+        names35 = {f"N_train={n}": policy_name(r) for n, r in sorted(roles["fig3_5"].items())}
+        names36 = {f"N={n}": policy_name(r) for n, r in sorted(roles["fig3_6"].items())}
+        panels += [
+            ("fig3_5", {f"demonstrations with {reference} sheep, DAgger with N_train ({config.limit_encoding})": names35},
+             "Limiting conditions (thesis Fig. 3.5)", config.limit_test_sizes),
+            ("fig3_6", {f"demonstrations and DAgger both with N sheep ({config.limit_encoding})": names36},
+             "Limiting conditions (thesis Fig. 3.6)", config.limit_test_sizes),
+        ]
+    figures = {}
+    for name, names, title, sizes in panels:
+        figures[name] = out / f"{name}.png"
+        success_figure(table, names, title, sizes).savefig(figures[name], dpi=100)
+    return figures
 
-    table.to_csv(out / "evaluations.csv", index=False)
-    comparison.to_csv(out / "comparison.csv")
+
+def targets_table(config: GeneralisationConfig, roles: dict[str, Any], table: pd.DataFrame) -> dict[str, dict[str, Any]]:
+    """Per kind trained with the reference size: within 2 points of the heuristic everywhere, the
+    worst difference and where, and the success at 70 and 100 sheep (the thesis's numbers)."""
 
     def rate(name: str, n: int) -> float | None:
         hit = table[(table["policy"] == name) & (table["test_sheep"] == n)]
@@ -478,7 +412,7 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
 
     targets = {}
     for kind in config.kinds:
-        name = policy_name(roles["fig3_4"][(kind, reference)])
+        name = policy_name(roles["fig3_4"][(kind, roles["reference_sheep"])])
         rows = table[(table["policy"] == name) & table["test_sheep"].isin(config.test_sizes)]
         targets[kind] = {
             "policy": name,
@@ -488,35 +422,20 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
             "success_at_70": rate(name, 70),
             "success_at_100": rate(name, 100),
         }
-    seconds = time.perf_counter() - started
-    summary = {
-        "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()},
-        "reading_of_3_4_2": (
-            "limiting conditions as DAgger-style training with the thesis encoding: Fig. 3.5 demonstrations "
-            f"with {reference} sheep, the learner drives and is labelled in an environment with N_train sheep; "
-            "Fig. 3.6 demonstrations and DAgger environment both with N sheep"
-        ),
-        "thesis": THESIS,
-        "measured": {
-            "targets_trained_on_reference": targets,
-            "comparison": json.loads(comparison.to_json(orient="index")),
-            "heuristic": {str(n): float(np.mean(r["success"])) for n, r in sorted(heuristic.items())},
-        },
-        "evaluations": json.loads(table.to_json(orient="records")),
-        "policies": [{k: r[k] for k in ("name", "n_samples", "epochs", "dagger", "seconds", "cpu_seconds")} for r in records],
-        "seconds": seconds,
-        "cell_cpu_seconds": float(sum(r["cpu_seconds"] for r in records) + sum(r["cpu_seconds"] for r in evaluated)),
-    }
-    write_summary(out, summary)
+    return targets
+
+
+def _markdown(config: GeneralisationConfig, roles: dict[str, Any], table: pd.DataFrame, comparison: pd.DataFrame,
+              targets: dict[str, dict[str, Any]], heuristic: dict[int, dict[str, Any]]) -> str:
+    reference = roles["reference_sheep"]
+    epochs = "the default epochs per encoding (thesis 80, relative 20)" if config.epochs is None else config.epochs
     lines = [
         "# Generalisation of the cloned dog to other flock sizes (thesis 3.4.1-3.4.2)",
         "",
-        f"Training seed {config.seed}, {config.n_demos} demonstrations, "
-        f"{'the default epochs per encoding (thesis 80, relative 20)' if config.epochs is None else config.epochs} "
-        "epochs of plain BC; DAgger "
+        f"Training seed {config.seed}, {config.n_demos} demonstrations, {epochs} epochs of plain BC; DAgger "
         f"{config.dagger_rounds} rounds x {config.dagger_episodes} episodes, {config.dagger_epochs} epochs each. "
         f"Evaluation: {config.eval_episodes} episodes of seed {config.eval_seed} per flock size, the same for every "
-        "policy and the heuristic, at most 500 steps.",
+        f"policy and the heuristic, at most {config.max_steps} steps.",
         "",
         f"## Trained with {reference} sheep: success rate per test flock size (beyond the thesis: the four kinds)",
         "",
@@ -528,7 +447,8 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
         "|---|---|---|",
     ]
     for kind, t in targets.items():
-        lines.append(f"| {kind} | {t['every_size_within_2_points_of_heuristic']} | {t['worst_difference']:+.3f} ({t['worst_size']}) |")
+        lines.append(f"| {kind} | {t['every_size_within_2_points_of_heuristic']} | {t['worst_difference']:+.3f} "
+                     f"({t['worst_size']}) |")
     lines += ["", "![Fig. 3.4](fig3_4.png)", ""]
     if config.limit_sizes:
         lines += [
@@ -542,7 +462,7 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
             "",
         ]
         for label, role in (("Fig. 3.5", "fig3_5"), ("Fig. 3.6", "fig3_6")):
-            names = {policy_name(s): f"N_train={n}" for n, s in sorted(roles[role].items())}
+            names = {policy_name(r): f"N_train={n}" for n, r in sorted(roles[role].items())}
             wide = table[table["policy"].isin(names) & table["test_sheep"].isin(config.limit_test_sizes)].pivot(
                 index="policy", columns="test_sheep", values="success_rate"
             )
@@ -551,80 +471,113 @@ def run(config: GeneralisationConfig | None = None) -> GeneralisationResult:
             wide.loc["heuristic"] = [float(np.mean(heuristic[n]["success"])) for n in wide.columns]
             wide.columns = [f"N={c}" for c in wide.columns]
             lines += [f"{label}:", "", markdown_table(wide, index=True), ""]
-    (out / "report.md").write_text("\n".join(lines))
-    print(comparison.to_string(float_format=lambda v: f"{v:.3f}"))
-    log("bc_generalisation", config.verbose, f"done in {seconds:.1f} s; files in {out}")
-    return GeneralisationResult(config, out, {"evaluations": table, "comparison": comparison}, figures, summary, seconds)
+    return "\n".join(lines)
+
+
+def run(config: GeneralisationConfig | None = None) -> Result:
+    """Run the study (see the module docstring) and write its files.
+
+    Returns
+    -------
+    Result
+        Tables ``"evaluations"`` (one row per policy and test size) and ``"comparison"``;
+        figures ``"fig3_4"`` and, with limiting conditions, ``"fig3_5"`` and ``"fig3_6"``.
+    """
+    config, out, clock = start(GeneralisationConfig, config)
+    cache = out / "cache"
+    cache.mkdir(parents=True, exist_ok=True)
+    roles = policies(config)
+    records = _train(config, [*roles["fig3_4"].values(), *roles["fig3_5"].values(), *roles["fig3_6"].values()],
+                     cache)
+    evaluated = _evaluate(config, roles, cache)
+    heuristic = {r["n_sheep"]: r for r in evaluated if r["name"] == "heuristic"}
+    table = evaluation_table({(r["name"], r["n_sheep"]): r for r in evaluated if r["name"] != "heuristic"}, heuristic)
+    reference = roles["reference_sheep"]
+    names = {kind: policy_name(roles["fig3_4"][(kind, reference)]) for kind in config.kinds}
+    comparison = comparison_table(table[table["test_sheep"].isin(config.test_sizes)], names)
+    figures = _figures(config, roles, table, out)
+    table.to_csv(out / "evaluations.csv", index=False)
+    comparison.to_csv(out / "comparison.csv")
+    targets = targets_table(config, roles, table)
+    seconds = clock()
+    summary = {
+        "settings": config.record(),
+        "reading_of_3_4_2": (
+            "limiting conditions as DAgger-style training with the thesis encoding: Fig. 3.5 demonstrations "
+            f"with {reference} sheep, the learner drives and is labelled in an environment with N_train sheep; "
+            "Fig. 3.6 demonstrations and DAgger environment both with N sheep"
+        ),
+        "thesis": THESIS,
+        "measured": {
+            "targets_trained_on_reference": targets,
+            "comparison": json.loads(comparison.to_json(orient="index")),
+            "heuristic": {str(n): float(np.mean(r["success"])) for n, r in sorted(heuristic.items())},
+        },
+        "evaluations": json.loads(table.to_json(orient="records")),
+        "policies": [{k: r[k] for k in ("name", "n_samples", "epochs", "dagger", "seconds", "cpu_seconds")}
+                     for r in records],
+        "seconds": seconds,
+        "cell_cpu_seconds": float(sum(r["cpu_seconds"] for r in (*records, *evaluated))),
+    }
+    write_summary(out, summary)
+    (out / "report.md").write_text(_markdown(config, roles, table, comparison, targets, heuristic))
+    if config.verbose:
+        print(comparison.to_string(float_format=lambda v: f"{v:.3f}"))
+    config.log(f"done in {seconds:.1f} s; files in {out}")
+    return Result(config, out, {"evaluations": table, "comparison": comparison}, figures, summary, seconds)
+
+
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The combined report's rows: success at 70 and 100 sheep of every kind trained on the reference size."""
+    thesis = summary["thesis"]
+    targets = summary["measured"]["targets_trained_on_reference"]
+    reference = summary["settings"]["train_sizes"][0]
+    rows = []
+    for size in (70, 100):
+        key = f"success_at_{size}"
+        ours = "; ".join(f"{kind} {fmt(v[key], 2)}" for kind, v in targets.items() if v.get(key) is not None)
+        if ours:
+            rows.append((f"success at {size} sheep, trained on {reference}",
+                         fmt(thesis[f"success_at_{size}_trained_on_25"], 2), ours))
+    return rows
 
 
 #: the reduced sizes of ``python -m studies reproduce --quick`` (``make run``): dogs trained on 25
-#: sheep with 30 demonstrations, tested on 5-100 sheep (the thesis's 70 and 100 among them) with 40 evaluation episodes, one DAgger
-#: round, one limiting condition (trained on 3 sheep) (the thesis's sizes are the defaults;
-#: ``quick=True`` is a tiny version for tests)
+#: sheep with 30 demonstrations, tested on 5-100 sheep (the thesis's 70 and 100 among them) with 40
+#: evaluation episodes, one DAgger round, one limiting condition (trained on 3 sheep) (the thesis's
+#: sizes are the defaults; ``quick=True`` is a tiny version for tests)
 REDUCED = {
     "train_sizes": (25,), "test_sizes": (5, 25, 50, 70, 100), "n_demos": 30, "eval_episodes": 40,
     "dagger_rounds": 1, "dagger_episodes": 20, "limit_sizes": (3,), "limit_test_sizes": (3, 5, 10),
 }
 
-
-def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> GeneralisationResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "bc_generalisation"``.
-
-    ``quick`` runs the sizes of :data:`REDUCED`, else the thesis's.
-    """
-    sizes = REDUCED if quick else {}
-    return run(GeneralisationConfig(out=Path(out) / "bc_generalisation", n_jobs=n_jobs, verbose=verbose, **sizes))
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m studies.bc_generalisation",
-        description="Success of cloned dogs on flock sizes they were not trained on (thesis Figs. 3.4-3.6).",
-    )
-    d = GeneralisationConfig
-    parser.add_argument("--out", default="results/bc_generalisation", metavar="DIR")
-    parser.add_argument("--quick", action="store_true", help="a tiny version (for tests)")
-    parser.add_argument("--train-sizes", type=int, nargs="+", default=list(d.train_sizes), metavar="N")
-    parser.add_argument("--test-sizes", type=int, nargs="+", default=list(d.test_sizes), metavar="N")
-    parser.add_argument("--kinds", nargs="+", default=list(d.kinds), choices=KINDS)
-    parser.add_argument("--limit-sizes", type=int, nargs="*", default=list(d.limit_sizes), metavar="N")
-    parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--eval-seed", type=int, default=d.eval_seed)
-    parser.add_argument("--n-jobs", type=int, default=d.n_jobs)
-    parser.add_argument("--quiet", action="store_true")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on refused input)."""
-    args = build_parser().parse_args(argv)
-    try:
-        run(
-            GeneralisationConfig(
-                out=args.out, train_sizes=tuple(args.train_sizes), test_sizes=tuple(args.test_sizes),
-                kinds=tuple(args.kinds), limit_sizes=tuple(args.limit_sizes), seed=args.seed,
-                eval_seed=args.eval_seed, n_jobs=args.n_jobs, quick=args.quick, verbose=not args.quiet,
-            )
-        )
-    except ValueError as error:
-        print(f"studies.bc_generalisation: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+#: the study's definition: its command line and ``python -m studies reproduce`` entry
+STUDY = StudyDefinition(
+    GeneralisationConfig, run, headline_rows,
+    description="Success of cloned dogs on flock sizes they were not trained on (thesis Figs. 3.4-3.6).",
+    quick_reproduction=REDUCED,
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
 
 
 __all__ = [
     "KINDS",
+    "REDUCED",
+    "STUDY",
     "THESIS",
     "GeneralisationConfig",
     "GeneralisationResult",
-    "build_parser",
     "comparison_table",
     "evaluation_table",
+    "headline_rows",
     "main",
+    "policies",
     "policy_name",
     "reproduce",
     "run",
     "success_figure",
+    "targets_table",
 ]
 
 if __name__ == "__main__":  # pragma: no cover

@@ -110,11 +110,11 @@ def test_the_paired_difference_uses_the_same_episodes():
 def test_bad_settings_are_refused_by_name():
     with pytest.raises(ValueError, match=r"eval_seed must differ from the training seeds \[0, 1\], got 1"):
         LearningCurveConfig(seeds=(0, 1), eval_seed=1).effective()
-    with pytest.raises(ValueError, match="encoding must be one of"):
+    with pytest.raises(ValueError, match=r"encodings must be a non-empty sequence of values among \['thesis', 'relative'\]"):
         LearningCurveConfig(encodings=("polar",)).effective()
     with pytest.raises(ValueError, match="phase_demos must be among demos"):
         LearningCurveConfig(demos=(5, 10, 125), phase_demos=(20,)).effective()
-    with pytest.raises(ValueError, match="kinds must be a non-empty tuple of"):
+    with pytest.raises(ValueError, match="kinds must be a non-empty sequence of values among"):
         GeneralisationConfig(kinds=("bc-polar",)).effective()
     with pytest.raises(ValueError, match="eval_seed must differ from the training seed 3, got 3"):
         GeneralisationConfig(seed=3, eval_seed=3).effective()
@@ -135,3 +135,27 @@ def test_the_benchmark_reports_its_stages_threads_and_load():
     assert len(result["load_average_before"]) == 3 and result["epochs"] == 1
     assert result["target_s"] == 60.0 and isinstance(result["within_target"], bool)
     assert 0.0 <= result["heuristic_success_rate"] <= 1.0
+
+
+def test_the_headline_rows_stand_beside_the_studies(learning_curve, generalisation):
+    ((quantity, thesis, ours),) = bc_learning_curve.headline_rows(learning_curve.summary)
+    assert "log-log slope" in quantity and thesis == "-2.0" and ours.startswith("thesis ") and "; relative " in ours
+    assert bc_generalisation.headline_rows(generalisation.summary) == []  # quick mode tests neither 70 nor 100 sheep
+    summary = {"thesis": bc_generalisation.THESIS, "settings": {"train_sizes": [25]},
+               "measured": {"targets_trained_on_reference": {"bc-thesis": {"success_at_70": 0.144, "success_at_100": None}}}}
+    assert bc_generalisation.headline_rows(summary) == [("success at 70 sheep, trained on 25", "0.50", "bc-thesis 0.14")]
+
+
+def test_the_studies_train_their_policies_from_dogsim_recipes(generalisation):
+    from dogsim.bc import CloningRecipe
+
+    config = GeneralisationConfig(quick=True).effective()
+    roles = bc_generalisation.policies(config)
+    dagger = roles["fig3_5"][3]  # demonstrations with the reference size, DAgger with 3 sheep
+    assert isinstance(dagger, CloningRecipe) and dagger.n_sheep == config.train_sizes[0] and dagger.dagger_sheep == 3
+    assert bc_generalisation.policy_name(dagger) == "dagger-thesis d6 e3"
+    assert bc_generalisation.policy_name(dagger.plain) == "bc-thesis d6"
+    plain, daggers = bc_learning_curve.recipes(LearningCurveConfig(quick=True).effective())
+    # t = 2 under each schedule and t = 4 once, per encoding and seed; t = 4 without the stopped states (seed 0)
+    assert len(plain) == 2 * (2 * 3 + 1) and len(daggers) == 2 * 3
+    assert all(d.plain in plain for d in daggers)
