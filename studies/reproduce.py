@@ -442,44 +442,16 @@ def report_markdown(reproduction: Reproduction, run: dict[str, Any]) -> str:
 
 
 # -- headline numbers: the thesis's beside ours, read from each study's summary ------------------
-def _num(value: Any, digits: int = 2) -> str:
-    if value is None:
-        return "n/a"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int | float):
-        return f"{value:.{digits}f}"
-    return str(value)
-
-
 def _fish(s: dict[str, Any]) -> list[tuple[str, str, str]]:
     return [("zebrafish held-out directional error, model vs inertia only", "not in the thesis",
              f"{s['directional_error_model']:.4f} vs {s['directional_error_baseline']:.4f} "
              f"(better in {s['blocks_model_better']} of {s['n_blocks']} blocks)")]
 
 
-def _bc_learning_curve(s: dict[str, Any]) -> list[tuple[str, str, str]]:
-    fits = s["measured"]["bc_fit"]
-    ours = "; ".join(f"{encoding} {by['fixed']['slope']:+.2f}" for encoding, by in fits.items())
-    return [("log-log slope of the error rate against demonstrations", _num(s["thesis"]["learning_curve_slope"], 1), ours)]
-
-
-def _bc_generalisation(s: dict[str, Any]) -> list[tuple[str, str, str]]:
-    t = s["thesis"]
-    targets = s["measured"]["targets_trained_on_reference"]
-    rows = []
-    for size, key in ((70, "success_at_70"), (100, "success_at_100")):
-        ours = "; ".join(f"{kind} {_num(v[key])}" for kind, v in targets.items() if v.get(key) is not None)
-        if ours:
-            rows.append((f"success at {size} sheep, trained on 25", _num(t[f"success_at_{size}_trained_on_25"]), ours))
-    return rows
-
-
 #: the headline readers of the studies not yet converted to the study contract of
 #: :mod:`studies._common`; a converted study has its ``headline_rows`` beside it
 UNCONVERTED_HEADLINES: dict[str, Callable[[dict[str, Any]], list[tuple[str, str, str]]]] = {
     "fish": _fish,
-    "bc_learning_curve": _bc_learning_curve, "bc_generalisation": _bc_generalisation,
 }
 
 

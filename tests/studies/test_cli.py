@@ -44,6 +44,17 @@ BEFORE = {
         "--out DIR", "--quick", "--seed SEED", "--n-jobs N_JOBS", "--n-boot N_BOOT", "--no-harem", "--no-sheep",
         "--fresh", "--quiet",
     ],
+    "bc_learning_curve": [
+        "--out DIR", "--quick", "--demos T [T ...]", "--seeds SEEDS [SEEDS ...]", "--sheep SHEEP",
+        "--encodings ENCODINGS [ENCODINGS ...]", "--epochs EPOCHS", "--eval-episodes EVAL_EPISODES",
+        "--eval-seed EVAL_SEED", "--dagger-rounds DAGGER_ROUNDS", "--n-jobs N_JOBS", "--quiet",
+    ],
+    "bc_generalisation": [
+        "--out DIR", "--quick", "--train-sizes N [N ...]", "--test-sizes N [N ...]",
+        "--kinds {bc-thesis,bc-relative,dagger-thesis,dagger-relative} "
+        "[{bc-thesis,bc-relative,dagger-thesis,dagger-relative} ...]",
+        "--limit-sizes [N ...]", "--seed SEED", "--eval-seed EVAL_SEED", "--n-jobs N_JOBS", "--quiet",
+    ],
 }
 
 ADDED = {
@@ -61,6 +72,16 @@ ADDED = {
     "harem": ["--n-jobs N_JOBS"],
     "ablation": [
         "--data FILE.csv", "--fps FPS", "--n-boot-coefficients N_BOOT_COEFFICIENTS", "--confidence CONFIDENCE",
+    ],
+    "bc_learning_curve": [
+        "--reference-demos T", "--hidden-layer-sizes UNITS [UNITS ...]", "--max-steps STEPS", "--dagger-demos T",
+        "--dagger-episodes DAGGER_EPISODES", "--dagger-epochs DAGGER_EPOCHS", "--stopped-seeds [SEED ...]",
+        "--phase-demos T [T ...]",
+    ],
+    "bc_generalisation": [
+        "--n-demos N_DEMOS", "--eval-episodes EVAL_EPISODES", "--max-steps STEPS", "--epochs EPOCHS",
+        "--hidden-layer-sizes UNITS [UNITS ...]", "--dagger-rounds DAGGER_ROUNDS", "--dagger-episodes DAGGER_EPISODES",
+        "--dagger-epochs DAGGER_EPOCHS", "--limit-test-sizes [N ...]", "--limit-encoding {thesis,relative}",
     ],
 }
 
@@ -80,6 +101,13 @@ DEFAULTS = {
                   instance_variation=0.0, linkage="average", one_mode=True, verbose=True),
     "ablation": dict(out="results/ablation", quick=False, seed=0, n_jobs=1, n_boot=None, harem=True, sheep=True,
                      cache=True, verbose=True),
+    "bc_learning_curve": dict(out="results/bc_learning_curve", quick=False, demos=(5, 10, 20, 40, 80, 125),
+                              seeds=(0, 1, 2), n_sheep=25, encodings=("thesis", "relative"), epochs=None,
+                              eval_episodes=125, eval_seed=1000, dagger_rounds=4, n_jobs=2, verbose=True),
+    "bc_generalisation": dict(out="results/bc_generalisation", quick=False, train_sizes=(25, 30, 40),
+                              test_sizes=(5, 10, 25, 50, 70, 100, 150),
+                              kinds=("bc-thesis", "bc-relative", "dagger-thesis", "dagger-relative"),
+                              limit_sizes=(3, 10, 25, 50, 85), seed=0, eval_seed=1000, n_jobs=2, verbose=True),
 }
 
 #: every old option given, and the settings it made before the conversion
@@ -118,6 +146,18 @@ GIVEN = {
         "--out d --quick --seed 3 --n-jobs 2 --n-boot 50 --no-harem --no-sheep --fresh --quiet",
         dict(out="d", quick=True, seed=3, n_jobs=2, n_boot=50, harem=False, sheep=False, cache=False, verbose=False),
     ),
+    "bc_learning_curve": (
+        "--out d --quick --demos 3 6 --seeds 4 --sheep 9 --encodings relative --epochs 7 --eval-episodes 11 "
+        "--eval-seed 12 --dagger-rounds 0 --n-jobs 1 --quiet",
+        dict(out="d", quick=True, demos=(3, 6), seeds=(4,), n_sheep=9, encodings=("relative",), epochs=7,
+             eval_episodes=11, eval_seed=12, dagger_rounds=0, n_jobs=1, verbose=False),
+    ),
+    "bc_generalisation": (
+        "--out d --quick --train-sizes 7 --test-sizes 8 9 --kinds bc-relative dagger-thesis --limit-sizes "
+        "--seed 3 --eval-seed 4 --n-jobs 1 --quiet",
+        dict(out="d", quick=True, train_sizes=(7,), test_sizes=(8, 9), kinds=("bc-relative", "dagger-thesis"),
+             limit_sizes=(), seed=3, eval_seed=4, n_jobs=1, verbose=False),
+    ),
 }
 
 #: a bad value on each study's command line and the message it is refused with
@@ -130,6 +170,9 @@ REFUSED = {
     "performance": ("report --sim-runs 0", "sim_runs must be a positive integer, got 0"),
     "harem": ("--lowpass 0", "lowpass must be None or a positive number, got 0.0"),
     "ablation": ("--n-boot 0", "n_boot must be None or a positive integer, got 0"),
+    "bc_learning_curve": ("--seeds 0 --eval-seed 0",
+                          "eval_seed must differ from the training seeds [0], got 0"),
+    "bc_generalisation": ("--test-sizes 0", "test_sizes must be a non-empty sequence of positive integers, got (0,)"),
 }
 
 
