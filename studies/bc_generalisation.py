@@ -98,6 +98,9 @@ KINDS = ("bc-thesis", "bc-relative", "dagger-thesis", "dagger-relative")
 #: bump when a cell's computation changes
 CELL_VERSION = 3
 
+#: a cloned dog's defaults (the thesis's network, time limit, demonstrations and DAgger rounds)
+_DOG = CloningRecipe()
+
 
 @dataclass(frozen=True)
 class GeneralisationConfig(StudyConfig):
@@ -142,23 +145,25 @@ class GeneralisationConfig(StudyConfig):
                                           help="flock sizes of the tests (Fig. 3.4)")
     kinds: tuple[str, ...] = setting(KINDS, choices=KINDS,
                                      help="policy kinds: plain cloning (bc) or DAgger, with either encoding")
-    n_demos: int = setting(125, quick=2, check=positive_int, help="demonstration episodes of every policy")
+    n_demos: int = setting(_DOG.n_demos, quick=2, check=positive_int, help="demonstration episodes of every policy")
     seed: int = setting(0, check=non_negative_int,
                         help="training seed (demonstrations, DAgger episodes, network initialisation)")
     eval_episodes: int = setting(125, quick=4, check=positive_int,
                                  help="evaluation episodes per flock size, the same for every policy and the heuristic")
     eval_seed: int = setting(1000, check=non_negative_int,
                              help="seed of the evaluation episodes; not the training seed")
-    max_steps: int = setting(500, quick=40, metavar="STEPS", check=positive_int,
+    max_steps: int = setting(_DOG.max_steps, quick=40, metavar="STEPS", check=positive_int,
                              help="time limit of every episode (demonstrations, DAgger, evaluation)")
     epochs: int | None = setting(None, quick=1, check=optional(positive_int),
                                  help="epochs of plain cloning (default: dogsim.bc.default_epochs of each encoding, "
                                       "80 thesis, 20 relative)")
-    hidden_layer_sizes: tuple[int, ...] = setting((256, 256, 64), quick=(16,), metavar="UNITS", check=positive_ints,
-                                                  help="hidden layers of the network")
+    hidden_layer_sizes: tuple[int, ...] = setting(_DOG.hidden_layer_sizes, quick=(16,), metavar="UNITS",
+                                                  check=positive_ints, help="hidden layers of the network")
     dagger_rounds: int = setting(4, quick=1, check=positive_int, help="DAgger rounds")
-    dagger_episodes: int = setting(40, quick=2, check=positive_int, help="learner episodes per DAgger round")
-    dagger_epochs: int = setting(5, quick=1, check=positive_int, help="training epochs after each DAgger round")
+    dagger_episodes: int = setting(_DOG.dagger_episodes, quick=2, check=positive_int,
+                                   help="learner episodes per DAgger round")
+    dagger_epochs: int = setting(_DOG.dagger_epochs, quick=1, check=positive_int,
+                                 help="training epochs after each DAgger round")
     limit_sizes: tuple[int, ...] = setting(
         (3, 10, 25, 50, 85), quick=(3, 6), nargs="*", metavar="N", check=sequence_of(positive_int, empty=True),
         help="N_train of the limiting conditions (Figs. 3.5, 3.6); none to skip them",

@@ -99,6 +99,9 @@ THESIS = {
 #: bump when a cell's computation changes, so stale caches are not reused
 CELL_VERSION = 3  # cells of both schedules share it: a recipe holds its epochs
 
+#: a cloned dog's defaults (the thesis's network, time limit, demonstrations and DAgger rounds)
+_DOG = CloningRecipe()
+
 
 @dataclass(frozen=True)
 class LearningCurveConfig(StudyConfig):
@@ -146,7 +149,7 @@ class LearningCurveConfig(StudyConfig):
                                      help="numbers of demonstration episodes t")
     seeds: tuple[int, ...] = setting((0, 1, 2), quick=(0, 1), check=non_negative_ints,
                                      help="training seeds (demonstrations and network initialisation)")
-    n_sheep: int = setting(25, option="--sheep", quick=6, check=positive_int,
+    n_sheep: int = setting(_DOG.n_sheep, option="--sheep", quick=6, check=positive_int,
                            help="sheep of the demonstrations, the DAgger episodes and the evaluation")
     encodings: tuple[str, ...] = setting(("thesis", "relative"), check=items_of(tuple(ENCODINGS)),
                                          help="what the policies observe (dogsim.encodings)")
@@ -156,19 +159,21 @@ class LearningCurveConfig(StudyConfig):
     reference_demos: int = setting(40, quick=4, metavar="T", check=positive_int,
                                    help="below this many demonstrations the equal_updates schedule trains "
                                         "ceil(E * reference_demos / t) epochs")
-    hidden_layer_sizes: tuple[int, ...] = setting((256, 256, 64), quick=(16,), metavar="UNITS", check=positive_ints,
-                                                  help="hidden layers of the network")
+    hidden_layer_sizes: tuple[int, ...] = setting(_DOG.hidden_layer_sizes, quick=(16,), metavar="UNITS",
+                                                  check=positive_ints, help="hidden layers of the network")
     eval_episodes: int = setting(125, quick=4, check=positive_int,
                                  help="evaluation episodes, the same for every policy and the heuristic")
     eval_seed: int = setting(1000, check=non_negative_int,
                              help="seed of the evaluation episodes; not one of the training seeds")
-    max_steps: int = setting(500, quick=40, metavar="STEPS", check=positive_int,
+    max_steps: int = setting(_DOG.max_steps, quick=40, metavar="STEPS", check=positive_int,
                              help="time limit of every episode (demonstrations, DAgger, evaluation)")
     dagger_demos: int = setting(125, quick=4, metavar="T", check=positive_int,
                                 help="DAgger continues from the plain policies trained on this many demonstrations")
     dagger_rounds: int = setting(4, quick=1, check=non_negative_int, help="DAgger rounds (0: no DAgger)")
-    dagger_episodes: int = setting(40, quick=3, check=positive_int, help="learner episodes per DAgger round")
-    dagger_epochs: int = setting(5, quick=1, check=positive_int, help="training epochs after each DAgger round")
+    dagger_episodes: int = setting(_DOG.dagger_episodes, quick=3, check=positive_int,
+                                   help="learner episodes per DAgger round")
+    dagger_epochs: int = setting(_DOG.dagger_epochs, quick=1, check=positive_int,
+                                 help="training epochs after each DAgger round")
     stopped_seeds: tuple[int, ...] = setting(
         (0,), nargs="*", metavar="SEED", check=sequence_of(non_negative_int, empty=True),
         help="seeds whose policies on dagger_demos demonstrations are also trained without the expert's stopped states",
