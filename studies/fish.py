@@ -2,7 +2,7 @@
 
 ::
 
-    python -m studies.fish [--data FILE.npy] [--out DIR] [--cutoff HZ] [--arena SHAPE] ...
+    python -m studies.fish [--data FILE.npy] [--out DIR] [--quick] [--cutoff HZ] [--arena SHAPE] ...
 
 Without ``--data`` the study reads the eight zebrafish of ``trajectorytools``
 (:func:`forcefit.datasets.zebrafish_path`; ``pip install 'herding[fish]'``). With forcefit's
@@ -15,28 +15,29 @@ inertia alone by nested cross-validation over the blocks
 (:func:`forcefit.search.nested_cross_validation`: radii and grouping chosen by
 :class:`forcefit.search.RadiusSearch` without the block that scores them; thesis eq. 4.9 one
 step ahead). The final model has the radii chosen on all blocks. ``compare`` also runs the
-other target, wall and arena source, each changed alone (``variants``). Files in ``--out``:
-``summary.json``, ``folds.csv``, ``per_fish.csv``, ``coefficients.csv``, ``selection.csv``,
+other target, wall and arena source, each changed alone (``variants``; not in quick mode).
+The study follows the contract of :mod:`studies._common`: its command line is made from
+:class:`FishConfig`. Files in ``--out``:
+``summary.json``, ``run.json``, ``folds.csv``, ``per_fish.csv``, ``coefficients.csv``, ``selection.csv``,
 ``cutoff.csv``, ``arena.png``, ``coefficients.png``, ``errors.png``, ``cutoff.png``,
 ``report.md``. The method and the results: ``docs/studies/fish.md``.
 """
 
 from __future__ import annotations
 
-import argparse
-import math
 import sys
-import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 from matplotlib import colormaps
 from matplotlib.figure import Figure
+from scipy.stats import sem
 
+from forcefit import validation
 from forcefit.arena import Arena, estimate_arena, plot_arena
 from forcefit.data import Trajectories, TrajectorySet, read_idtracker
 from forcefit.datasets import zebrafish_path
@@ -59,7 +60,22 @@ from forcefit.terms import (
     NeighbourRepulsion,
     Synchronisation,
 )
-from studies._common import Progress, json_ready, write_summary
+from studies._common import (
+    Progress,
+    Result,
+    StudyConfig,
+    StudyDefinition,
+    integer_at_least,
+    items_of,
+    json_ready,
+    non_negative_number,
+    optional,
+    positive_number,
+    positive_numbers,
+    setting,
+    start,
+    write_summary,
+)
 
 #: zone-radius grids searched by default (body lengths). Zebrafish shoal at nearest-neighbour
 #: distances of about 1-2 BL; the zebrafish arena is about 13 BL across.
@@ -192,23 +208,28 @@ def _radii(params: dict[str, Any]) -> dict[str, float]:
     return {name: params[key] for name, key in RADII.items()}
 
 
-def _mean_se(values: np.ndarray) -> tuple[float, float]:
-    values = np.asarray(values, dtype=float)
-    se = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
-    return float(values.mean()), se
-
-
 # -- configuration and result ---------------------------------------------------------------------
+def _comma_separated(check: validation.Check, item: Callable[[str], Any] = str) -> Callable[[str], Any]:
+    """The parse of an option of comma-separated values (``"0.5,1"``), refused unless ``check`` accepts them."""
+    return validation.argument_type(check, lambda text: tuple(item(v.strip()) for v in text.split(",")))
+
+
+def _grid(default: tuple[float, ...], what: str) -> Any:
+    """The setting of a radius grid: comma-separated on the command line, every radius positive."""
+    return setting(default, metavar="R1,R2,...", check=positive_numbers,
+                   parse=_comma_separated(validation.sequence_of(validation.finite_number), float),
+                   help=f"{what} radii searched, BL (default {','.join(map(str, default))})")
+
+
 @dataclass(frozen=True)
-class FishConfig:
-    """Settings of the fish study (the command line's options; lengths in body lengths, BL).
+class FishConfig(StudyConfig):
+    """Settings of the fish study (each field's help is its option's in ``--help``; lengths in
+    body lengths, BL).
 
     Parameters
     ----------
     data : str or Path, optional
         An idtracker.ai trajectories file; the zebrafish of trajectorytools when not given.
-    out : str or Path, default "results/fish"
-        Directory for the figures and tables (created).
     body_length, fps : float, optional
         Pixels per body length and frame rate; default the file's.
     cutoff : float, optional
@@ -216,130 +237,101 @@ class FishConfig:
     max_gap : float, default 0.4
         Longest tracking gap (seconds) bridged by linear interpolation.
     on_long_gap : {"split", "keep"}, default "split"
-        At a longer gap, split the block there or keep the gap as missing data.
+        At a longer gap, split the block there or keep the gap as missing data (``--long-gaps``).
     min_speed : float, default 0.5
         Frames slower than this (BL/s) are not fitted or scored (their heading is noise).
     min_displacement : float, default 2.0
         A fish that stays within this distance of its start in a block is not fitted there.
     min_activity : float, default 0.01
         :class:`forcefit.model.ForceModel`'s ``min_activity``.
-    heading_loss : {"cosine", "perpendicular"}, default "cosine"
-        Loss of the reported heading fits (:class:`forcefit.model.ForceModel`); the radius
-        search uses the linear fit.
     n_blocks : int, default 5
-        Contiguous blocks of frames, held out in turn.
+        Contiguous blocks of frames, held out in turn (``--blocks``; at least 3: the radii are
+        chosen by cross-validation within the training blocks).
     arena : {"auto", "circle", "rectangle"}, default "auto"
         Shape of the wall (:func:`forcefit.arena.estimate_arena`).
     wall_width : float, default 0.0
         Soft edge of the wall zone; 0 is a hard edge.
-    centre_attraction : bool, default True
-        Include attraction to the group's centre.
     target : {"heading", "velocity"}, default "heading"
         Target of the reported model.
     wall_approach : bool, default True
-        Weight the wall's push by how directly the fish swims at it; False pushes every fish
-        near the wall inwards (:class:`forcefit.arena.CircularWall`).
+        Weight the wall's push by how directly the fish swims at it; False (``--wall-inward``)
+        pushes every fish near the wall inwards (:class:`forcefit.arena.CircularWall`).
     arena_from : {"recording", "training"}, default "recording"
         Estimate the arena once from the whole recording (as one measures a tank in the video),
         or for every fit from its training blocks only (:class:`Variant`).
-    compare : bool, default True
-        Also run the nested cross-validation with the other target, the other wall and the
-        other arena source, each changed alone (``variants``).
     groupings : tuple of {"shared", "pooled"}, default ("shared", "pooled")
         Coefficient groupings chosen from with the radii: per fish, or one for all fish.
+    heading_loss : {"cosine", "perpendicular"}, default "cosine"
+        Loss of the reported heading fits (:class:`forcefit.model.ForceModel`); the radius
+        search uses the linear fit.
+    centre_attraction : bool, default True
+        Include attraction to the group's centre (``--no-centre``).
+    compare : bool, default True
+        Also run the nested cross-validation with the other target, the other wall and the
+        other arena source, each changed alone (``variants``); False in quick mode.
     repulsion, attraction, synchronisation, wall : tuple of float
         Grids of the repulsion radius (= inner edge of attraction), the outer edge of
         attraction, the synchronisation radius and the wall zone.
-    verbose : bool, default True
-        Print each step with its duration.
+    out, quick, n_jobs, verbose
+        As in :class:`~studies._common.StudyConfig`; a fold is cheaper than a worker, so
+        ``n_jobs`` changes nothing.
     """
 
-    data: str | Path | None = None
-    out: str | Path = "results/fish"
-    body_length: float | None = None
-    fps: float | None = None
-    cutoff: float | None = None
-    max_gap: float = 0.4
-    on_long_gap: str = "split"
-    min_speed: float = 0.5
-    min_displacement: float = 2.0
-    min_activity: float = 0.01
-    heading_loss: str = "cosine"
-    n_blocks: int = 5
-    arena: str = "auto"
-    wall_width: float = 0.0
-    centre_attraction: bool = True
-    target: str = "heading"
-    wall_approach: bool = True
-    arena_from: str = "recording"
-    compare: bool = True
-    groupings: tuple[str, ...] = GROUPINGS
-    repulsion: tuple[float, ...] = REPULSION_GRID
-    attraction: tuple[float, ...] = ATTRACTION_GRID
-    synchronisation: tuple[float, ...] = SYNCHRONISATION_GRID
-    wall: tuple[float, ...] = WALL_GRID
-    verbose: bool = True
+    study: ClassVar[str] = "fish"
 
-    def validate(self) -> None:
-        """Raise ValueError naming the setting that is out of range."""
-
-        def positive(name: str, value: Any, allow_none: bool = False, zero: bool = False) -> None:
-            if value is None and allow_none:
-                return
-            number = isinstance(value, int | float) and not isinstance(value, bool)
-            if not (number and math.isfinite(value)) or value < 0 or (value == 0 and not zero):
-                kind = "non-negative" if zero else "positive"
-                raise ValueError(f"{name} must be a {kind} number, got {value!r}")
-
-        for name in ("body_length", "fps", "cutoff"):
-            positive(name, getattr(self, name), allow_none=True)
-        for name in ("max_gap", "min_speed", "min_displacement", "min_activity", "wall_width"):
-            positive(name, getattr(self, name), zero=True)
-        n_blocks = self.n_blocks
-        if isinstance(n_blocks, bool) or not isinstance(n_blocks, int) or n_blocks < 3:
-            raise ValueError(
-                f"n_blocks must be an integer of at least 3 (the radii are chosen by "
-                f"cross-validation within the training blocks), got {self.n_blocks!r}"
-            )
-        for name, choices in (
-            ("on_long_gap", ("split", "keep")),
-            ("arena", ("auto", "circle", "rectangle")),
-            ("heading_loss", ("cosine", "perpendicular")),
-            ("arena_from", ("training", "recording")),
-            ("target", ("heading", "velocity")),
-        ):
-            if getattr(self, name) not in choices:
-                listed = ", ".join(map(repr, choices[:-1])) + f" or {choices[-1]!r}"
-                raise ValueError(f"{name} must be {listed}, got {getattr(self, name)!r}")
-        groupings = self.groupings
-        if not isinstance(groupings, tuple) or not groupings or set(groupings) - set(GROUPINGS):
-            raise ValueError(
-                f"groupings must be a non-empty tuple of 'shared' and/or 'pooled', got "
-                f"{self.groupings!r}"
-            )
-        for name in GRIDS:
-            grid = getattr(self, name)
-            if not isinstance(grid, tuple) or not grid:
-                raise ValueError(f"{name} must be a non-empty tuple of radii (BL), got {grid!r}")
-            for value in grid:
-                positive(f"every {name} radius", value)
+    data: str | Path | None = setting(
+        None, metavar="FILE.npy", help="idtracker.ai trajectories file (default: the zebrafish of trajectorytools)")
+    body_length: float | None = setting(None, metavar="PX", check=optional(positive_number),
+                                        help="pixels per body length (default: the file's)")
+    fps: float | None = setting(None, check=optional(positive_number), help="frame rate (default: the file's)")
+    cutoff: float | None = setting(None, metavar="HZ", check=optional(positive_number),
+                                   help="low-pass cut-off (default: by residual analysis)")
+    max_gap: float = setting(0.4, metavar="S", check=non_negative_number,
+                             help="longest tracking gap bridged, seconds")
+    on_long_gap: str = setting("split", option="--long-gaps", choices=("split", "keep"),
+                               help="split the data at longer gaps or keep them missing")
+    min_speed: float = setting(0.5, metavar="BL/S", check=non_negative_number,
+                               help="slower frames are not fitted or scored")
+    min_displacement: float = setting(2.0, metavar="BL", check=non_negative_number,
+                                      help="a fish that stays this close to its start in a block is not fitted there")
+    min_activity: float = setting(0.01, check=non_negative_number,
+                                  help="RMS of a design column below which its term is left out of a fit")
+    n_blocks: int = setting(5, option="--blocks", check=integer_at_least(3),
+                            help="held-out blocks, at least 3 (the radii are chosen within the training blocks)")
+    arena: str = setting("auto", choices=("auto", "circle", "rectangle"),
+                         help="shape of the arena's wall (default: the smaller enclosing shape)")
+    wall_width: float = setting(0.0, metavar="BL", check=non_negative_number,
+                                help="soft edge of the wall zone (default 0: hard)")
+    target: str = setting("heading", choices=("heading", "velocity"), help="target of the reported model")
+    wall_approach: bool = setting(True, option="--wall-inward",
+                                  help="push every fish near the wall inwards, whatever its heading "
+                                       "(default: weighted by how directly it swims at the wall)")
+    arena_from: str = setting("recording", choices=("recording", "training"),
+                              help="estimate the arena once from the whole recording, or for every fit "
+                                   "from its training blocks")
+    groupings: tuple[str, ...] = setting(
+        GROUPINGS, metavar="G1,G2", check=items_of(GROUPINGS), parse=_comma_separated(validation.items_of(GROUPINGS)),
+        help="coefficient groupings chosen from: shared (per fish), pooled (one for all) (default shared,pooled)")
+    heading_loss: str = setting("cosine", choices=("cosine", "perpendicular"),
+                                help="loss of the reported heading fits")
+    centre_attraction: bool = setting(True, option="--no-centre", help="leave out centre attraction")
+    compare: bool = setting(True, quick=False,
+                            help="do not also evaluate the other target, wall and arena source")
+    repulsion: tuple[float, ...] = _grid(REPULSION_GRID, "repulsion")
+    attraction: tuple[float, ...] = _grid(ATTRACTION_GRID, "attraction")
+    synchronisation: tuple[float, ...] = _grid(SYNCHRONISATION_GRID, "synchronisation")
+    wall: tuple[float, ...] = _grid(WALL_GRID, "wall")
 
 
 @dataclass
-class FishResult:
-    """What :func:`run` produced: the tables (``folds``, ``per_fish``, ``coefficients``,
-    ``selection``, ``cutoff``) and figures (``arena``, ``coefficients``, ``errors``, ``cutoff``)
-    written to ``out``, ``summary.json``'s content, the final model (radii chosen on all blocks,
-    fitted to all of them), the arena and the run's wall time."""
+class FishResult(Result):
+    """What :func:`run` produced (:class:`studies._common.Result`): the tables (``folds``,
+    ``per_fish``, ``coefficients``, ``selection``, ``cutoff``) and figures (``arena``,
+    ``coefficients``, ``errors``, ``cutoff``) written to ``out``, and beside them the final model
+    (radii chosen on all blocks, fitted to all of them) and the arena."""
 
-    config: FishConfig
-    out: Path
-    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
-    figures: dict[str, Path] = field(default_factory=dict)
-    summary: dict[str, Any] = field(default_factory=dict)
     model: ForceModel | None = None
     arena: Arena | None = None
-    seconds: float = 0.0
 
 
 # -- figures --------------------------------------------------------------------------------------
@@ -440,12 +432,17 @@ def nested(
 
 def run(config: FishConfig | None = None) -> FishResult:
     """Run the fish study (default ``FishConfig()``: the zebrafish into ``results/fish``) and
-    write every figure and table to ``config.out``."""
-    config = FishConfig() if config is None else config
-    config.validate()
-    start = time.perf_counter()
+    write every figure and table to ``config.out``.
+
+    Raises
+    ------
+    ValueError
+        A setting out of range, or a file or recording the study cannot use (naming it).
+    FileNotFoundError, ModuleNotFoundError
+        No file at ``config.data``; without it, no trajectorytools installed.
+    """
+    config, out, clock = start(FishConfig, config)
     progress = Progress("fish", config.verbose)
-    out = Path(config.out)
     result = FishResult(config=config, out=out)
     tables, figures = result.tables, result.figures
 
@@ -505,9 +502,11 @@ def run(config: FishConfig | None = None) -> FishResult:
         result.model = model
 
     folds, rows = folds_of[main]
-    model_mean, model_se = _mean_se(folds["model"].to_numpy())
-    base_mean, base_se = _mean_se(folds["baseline"].to_numpy())
-    diff_mean, diff_se = _mean_se((folds["baseline"] - folds["model"]).to_numpy())
+    # mean and standard error over the held-out blocks
+    model_mean, model_se = float(folds["model"].to_numpy().mean()), float(sem(folds["model"].to_numpy()))
+    base_mean, base_se = float(folds["baseline"].to_numpy().mean()), float(sem(folds["baseline"].to_numpy()))
+    gain = (folds["baseline"] - folds["model"]).to_numpy()
+    diff_mean, diff_se = float(gain.mean()), float(sem(gain))
     per_fish = (
         rows.groupby("fish")[["model", "baseline"]].mean().reset_index()
         .assign(n_rows=rows.groupby("fish").size().to_numpy())
@@ -535,13 +534,12 @@ def run(config: FishConfig | None = None) -> FishResult:
     unidentified = [term for term in zoned if not (coef_wide[term] > 0).any()]
 
     def variant_summary(variant: Variant, f: pd.DataFrame) -> dict[str, Any]:
-        error, error_se = _mean_se(f["model"].to_numpy())
-        gain, gain_se = _mean_se((f["baseline"] - f["model"]).to_numpy())
+        error, gain = f["model"].to_numpy(), (f["baseline"] - f["model"]).to_numpy()
         return {
-            **asdict(variant), "directional_error_model": error,
-            "directional_error_model_se": error_se,
-            "directional_error_baseline": _mean_se(f["baseline"].to_numpy())[0],
-            "improvement": gain, "improvement_se": gain_se,
+            **asdict(variant), "directional_error_model": float(error.mean()),
+            "directional_error_model_se": float(sem(error)),
+            "directional_error_baseline": float(f["baseline"].to_numpy().mean()),
+            "improvement": float(gain.mean()), "improvement_se": float(sem(gain)),
             "blocks_model_better": int((f["model"] < f["baseline"]).sum()),
             "radii_per_block": f[["block", *RADII, "grouping"]].to_dict(orient="records"),
         }
@@ -604,7 +602,6 @@ def run(config: FishConfig | None = None) -> FishResult:
     }
 
     with progress.step("figures and tables"):
-        out.mkdir(parents=True, exist_ok=True)
         for name, fig in (
             ("arena", arena_figure(blocks, arena, radii["wall_distance"])),
             ("coefficients", coefficients_figure(model, config.target)),
@@ -615,21 +612,17 @@ def run(config: FishConfig | None = None) -> FishResult:
         for name, table in tables.items():
             table.to_csv(out / f"{name}.csv", index=False)
 
-    result.seconds = time.perf_counter() - start
+    result.seconds = clock()
     summary["seconds"] = round(result.seconds, 2)
     summary["timings_s"] = progress.timings
     result.summary = json_ready(summary)
     write_summary(out, result.summary)
     (out / "report.md").write_text(report(result.summary, figures))
-    if config.verbose:
-        print(
-            f"[fish] held-out directional error: model {model_mean:.4f} ± {model_se:.4f}, "
-            f"inertia only {base_mean:.4f} ± {base_se:.4f} (mean ± SE over {config.n_blocks} "
-            f"blocks; model better in {summary['blocks_model_better']} of them)\n"
-            f"[fish] radii (BL): {radii}; arena: {arena.shape} {arena.params}\n"
-            f"[fish] wrote {out}/summary.json in {result.seconds:.1f} s",
-            flush=True,
-        )
+    progress.say(f"held-out directional error: model {model_mean:.4f} ± {model_se:.4f}, inertia only "
+                 f"{base_mean:.4f} ± {base_se:.4f} (mean ± SE over {config.n_blocks} blocks; model better "
+                 f"in {summary['blocks_model_better']} of them)")
+    progress.say(f"radii (BL): {radii}; arena: {arena.shape} {arena.params}")
+    progress.say(f"wrote {out}/summary.json in {result.seconds:.1f} s")
     return result
 
 
@@ -689,103 +682,27 @@ def report(summary: dict[str, Any], figures: dict[str, Path]) -> str:
     return "\n".join(lines)
 
 
-def reproduce(out: Path, quick: bool = False, n_jobs: int = 1, verbose: bool = True) -> FishResult:
-    """The study as ``python -m studies reproduce`` runs it, into ``out / "fish"``: ``quick``
-    skips the comparison variants; ``n_jobs`` is not used (a fold is cheaper than a worker)."""
-    return run(FishConfig(out=Path(out) / "fish", compare=not quick, verbose=verbose))
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The combined report's row: the fish model's held-out error beside inertia alone's (the
+    thesis has no fish)."""
+    return [("zebrafish held-out directional error, model vs inertia only", "not in the thesis",
+             f"{summary['directional_error_model']:.4f} vs {summary['directional_error_baseline']:.4f} "
+             f"(better in {summary['blocks_model_better']} of {summary['n_blocks']} blocks)")]
 
 
-# -- command line ---------------------------------------------------------------------------------
-def _grid(text: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+#: the study's definition: its command line and ``python -m studies reproduce`` entry
+STUDY = StudyDefinition(
+    FishConfig, run, headline_rows,
+    description="Fit a fish force model (neighbour terms and a custom wall term) to idtracker.ai "
+                "trajectories and compare it with inertia alone on held-out blocks.",
+    refused=(ValueError, FileNotFoundError, ModuleNotFoundError),
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
 
 
-def _groupings(text: str) -> tuple[str, ...]:
-    values = tuple(v.strip() for v in text.split(","))
-    bad = [v for v in values if v not in ("shared", "pooled")]
-    if bad:
-        raise argparse.ArgumentTypeError(f"groupings must be 'shared' and/or 'pooled', got {bad}")
-    return values
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m studies.fish",
-        description="Fit a fish force model (neighbour terms and a custom wall term) to "
-        "idtracker.ai trajectories and compare it with inertia alone on held-out blocks.",
-    )
-    parser.add_argument("--data", default=None, metavar="FILE.npy",
-                        help="idtracker.ai trajectories file (default: the zebrafish of "
-                             "trajectorytools)")
-    parser.add_argument("--out", default="results/fish", metavar="DIR",
-                        help="directory for figures and tables (default: results/fish)")
-    parser.add_argument("--body-length", type=float, default=None, metavar="PX",
-                        help="pixels per body length (default: the file's)")
-    parser.add_argument("--fps", type=float, default=None, help="frame rate (default: the file's)")
-    parser.add_argument("--cutoff", type=float, default=None, metavar="HZ",
-                        help="low-pass cut-off (default: by residual analysis)")
-    parser.add_argument("--max-gap", type=float, default=0.4, metavar="S",
-                        help="longest tracking gap bridged, seconds (default 0.4)")
-    parser.add_argument("--long-gaps", choices=("split", "keep"), default="split",
-                        help="split the data at longer gaps or keep them missing (default split)")
-    parser.add_argument("--min-speed", type=float, default=0.5, metavar="BL/S",
-                        help="slower frames are not fitted or scored (default 0.5)")
-    parser.add_argument("--blocks", type=int, default=5, help="held-out blocks (default 5)")
-    parser.add_argument("--arena", choices=("auto", "circle", "rectangle"), default="auto",
-                        help="shape of the arena's wall (default: the smaller enclosing shape)")
-    parser.add_argument("--wall-width", type=float, default=0.0, metavar="BL",
-                        help="soft edge of the wall zone (default 0: hard)")
-    parser.add_argument("--target", choices=("heading", "velocity"), default="heading",
-                        help="target of the reported model (default heading)")
-    parser.add_argument("--wall-inward", action="store_true",
-                        help="push every fish near the wall inwards, whatever its heading "
-                             "(default: weighted by how directly it swims at the wall)")
-    parser.add_argument("--arena-from", choices=("recording", "training"), default="recording",
-                        help="estimate the arena once from the whole recording, or for every "
-                             "fit from its training blocks (default recording)")
-    parser.add_argument("--groupings", type=_groupings, default=GROUPINGS, metavar="G1,G2",
-                        help="coefficient groupings chosen from: shared (per fish), pooled "
-                             "(one for all) (default shared,pooled)")
-    parser.add_argument("--heading-loss", choices=("cosine", "perpendicular"), default="cosine",
-                        help="loss of the reported heading fits (default cosine)")
-    parser.add_argument("--no-centre", action="store_true", help="leave out centre attraction")
-    parser.add_argument("--no-compare", action="store_true",
-                        help="do not also evaluate the other target, wall and arena source")
-    for name, grid in (("repulsion", REPULSION_GRID), ("attraction", ATTRACTION_GRID),
-                       ("synchronisation", SYNCHRONISATION_GRID), ("wall", WALL_GRID)):
-        parser.add_argument(f"--{name}", type=_grid, default=grid, metavar="R1,R2,...",
-                            help=f"{name} radii searched, BL (default {','.join(map(str, grid))})")
-    parser.add_argument("--quiet", action="store_true", help="do not print progress")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on refused input)."""
-    args = build_parser().parse_args(argv)
-    config = FishConfig(
-        data=args.data, out=args.out, body_length=args.body_length, fps=args.fps,
-        cutoff=args.cutoff, max_gap=args.max_gap, on_long_gap=args.long_gaps,
-        min_speed=args.min_speed, n_blocks=args.blocks, arena=args.arena,
-        wall_width=args.wall_width, wall_approach=not args.wall_inward, arena_from=args.arena_from,
-        groupings=args.groupings, heading_loss=args.heading_loss, target=args.target,
-        centre_attraction=not args.no_centre, compare=not args.no_compare,
-        repulsion=args.repulsion, attraction=args.attraction,
-        synchronisation=args.synchronisation, wall=args.wall, verbose=not args.quiet,
-    )
-    try:
-        run(config)
-    except (ValueError, FileNotFoundError, ModuleNotFoundError) as exc:
-        print(f"\nstudies.fish: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-__all__ = ["FishConfig", "FishResult", "Variant", "build_parser", "fish_library", "load_recording",
-           "main", "make_search", "nested", "prepare_blocks", "radius_grid", "report", "reproduce",
-           "run"]
+__all__ = ["STUDY", "FishConfig", "FishResult", "Variant", "fish_library", "headline_rows", "load_recording",
+           "main", "make_search", "nested", "prepare_blocks", "radius_grid", "report", "reproduce", "run"]
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -442,17 +442,9 @@ def report_markdown(reproduction: Reproduction, run: dict[str, Any]) -> str:
 
 
 # -- headline numbers: the thesis's beside ours, read from each study's summary ------------------
-def _fish(s: dict[str, Any]) -> list[tuple[str, str, str]]:
-    return [("zebrafish held-out directional error, model vs inertia only", "not in the thesis",
-             f"{s['directional_error_model']:.4f} vs {s['directional_error_baseline']:.4f} "
-             f"(better in {s['blocks_model_better']} of {s['n_blocks']} blocks)")]
-
-
 #: the headline readers of the studies not yet converted to the study contract of
 #: :mod:`studies._common`; a converted study has its ``headline_rows`` beside it
-UNCONVERTED_HEADLINES: dict[str, Callable[[dict[str, Any]], list[tuple[str, str, str]]]] = {
-    "fish": _fish,
-}
+UNCONVERTED_HEADLINES: dict[str, Callable[[dict[str, Any]], list[tuple[str, str, str]]]] = {}
 
 
 def headline_rows(name: str, summary: dict[str, Any], config: Any = None) -> list[tuple[str, str, str]]:

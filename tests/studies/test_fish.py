@@ -85,14 +85,36 @@ def test_the_study_s_search_fits_what_forcemodel_fits(ring_blocks, target, arena
 
 # -- configuration and bad input ----------------------------------------------------------------
 def test_config_names_the_bad_setting():
-    with pytest.raises(ValueError, match="n_blocks must be an integer of at least 3"):
+    with pytest.raises(ValueError, match="n_blocks must be an integer >= 3, got 2"):
         FishConfig(n_blocks=2).validate()
-    with pytest.raises(ValueError, match="groupings must be a non-empty tuple"):
+    with pytest.raises(ValueError, match=r"groupings must be a non-empty sequence of values among \['shared', 'pooled'\]"):
         FishConfig(groupings=("per-fish",)).validate()
-    with pytest.raises(ValueError, match="every wall radius must be a positive number"):
+    with pytest.raises(ValueError, match=r"wall must be a non-empty sequence of positive .*numbers, got \(0.5, -1.0\)"):
         FishConfig(wall=(0.5, -1.0)).validate()
-    with pytest.raises(ValueError, match="arena_from must be 'training' or 'recording'"):
+    with pytest.raises(ValueError, match=r"arena_from must be one of \['recording', 'training'\], got 'video'"):
         FishConfig(arena_from="video").validate()
+    with pytest.raises(ValueError, match="cutoff must be None or a positive .*number, got 0"):
+        FishConfig(cutoff=0).validate()
+
+
+def test_the_command_line_refuses_what_it_cannot_parse(capsys):
+    with pytest.raises(SystemExit):
+        fish.STUDY.parser().parse_args(["--wall", "0.5,x"])
+    assert "argument --wall: expected a non-empty sequence of finite numbers, got '0.5,x'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        fish.STUDY.parser().parse_args(["--groupings", "shared,per-fish"])
+    assert "argument --groupings: expected a non-empty sequence of values among ['shared', 'pooled'], got " \
+        "('shared', 'per-fish')" in capsys.readouterr().err
+    arguments = fish.STUDY.parser().parse_args(["--wall", "0.5, 1", "--groupings", "pooled"])
+    assert (arguments.wall, arguments.groupings) == ((0.5, 1.0), ("pooled",))
+
+
+def test_quick_mode_drops_the_comparison_variants_and_the_headline_reads_the_summary():
+    assert FishConfig(quick=True).effective() == FishConfig(compare=False)
+    assert fish.headline_rows({"directional_error_model": 0.0114, "directional_error_baseline": 0.0119,
+                               "blocks_model_better": 4, "n_blocks": 5}) == [
+        ("zebrafish held-out directional error, model vs inertia only", "not in the thesis",
+         "0.0114 vs 0.0119 (better in 4 of 5 blocks)")]
 
 
 def test_a_bad_file_gives_a_clear_error(tmp_path, capsys):
