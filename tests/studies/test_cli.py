@@ -55,6 +55,13 @@ BEFORE = {
         "[{bc-thesis,bc-relative,dagger-thesis,dagger-relative} ...]",
         "--limit-sizes [N ...]", "--seed SEED", "--eval-seed EVAL_SEED", "--n-jobs N_JOBS", "--quiet",
     ],
+    "fish": [
+        "--data FILE.npy", "--out DIR", "--body-length PX", "--fps FPS", "--cutoff HZ", "--max-gap S",
+        "--long-gaps {split,keep}", "--min-speed BL/S", "--blocks BLOCKS", "--arena {auto,circle,rectangle}",
+        "--wall-width BL", "--target {heading,velocity}", "--wall-inward", "--arena-from {recording,training}",
+        "--groupings G1,G2", "--heading-loss {cosine,perpendicular}", "--no-centre", "--no-compare",
+        "--repulsion R1,R2,...", "--attraction R1,R2,...", "--synchronisation R1,R2,...", "--wall R1,R2,...", "--quiet",
+    ],
 }
 
 ADDED = {
@@ -83,6 +90,7 @@ ADDED = {
         "--hidden-layer-sizes UNITS [UNITS ...]", "--dagger-rounds DAGGER_ROUNDS", "--dagger-episodes DAGGER_EPISODES",
         "--dagger-epochs DAGGER_EPOCHS", "--limit-test-sizes [N ...]", "--limit-encoding {thesis,relative}",
     ],
+    "fish": ["--quick", "--min-displacement BL", "--min-activity MIN_ACTIVITY", "--n-jobs N_JOBS"],
 }
 
 #: the Config of an empty command line, before the conversion (the old parsers' defaults)
@@ -108,6 +116,11 @@ DEFAULTS = {
                               test_sizes=(5, 10, 25, 50, 70, 100, 150),
                               kinds=("bc-thesis", "bc-relative", "dagger-thesis", "dagger-relative"),
                               limit_sizes=(3, 10, 25, 50, 85), seed=0, eval_seed=1000, n_jobs=2, verbose=True),
+    "fish": dict(data=None, out="results/fish", body_length=None, fps=None, cutoff=None, max_gap=0.4,
+                 on_long_gap="split", min_speed=0.5, n_blocks=5, arena="auto", wall_width=0.0, target="heading",
+                 wall_approach=True, arena_from="recording", groupings=("shared", "pooled"), heading_loss="cosine",
+                 centre_attraction=True, compare=True, repulsion=(0.5, 1.0, 1.5, 2.0), attraction=(3.0, 5.0, 8.0, 12.0),
+                 synchronisation=(1.0, 2.0, 4.0, 8.0), wall=(0.25, 0.5, 1.0, 2.0), verbose=True),
 }
 
 #: every old option given, and the settings it made before the conversion
@@ -158,6 +171,17 @@ GIVEN = {
         dict(out="d", quick=True, train_sizes=(7,), test_sizes=(8, 9), kinds=("bc-relative", "dagger-thesis"),
              limit_sizes=(), seed=3, eval_seed=4, n_jobs=1, verbose=False),
     ),
+    "fish": (
+        "--data f.npy --out d --body-length 20 --fps 25 --cutoff 4 --max-gap 0.2 --long-gaps keep --min-speed 0.3 "
+        "--blocks 4 --arena circle --wall-width 0.5 --target velocity --wall-inward --arena-from training "
+        "--groupings pooled --heading-loss perpendicular --no-centre --no-compare --repulsion 1,2 --attraction 6 "
+        "--synchronisation 3,5 --wall 0.5 --quiet",
+        dict(data="f.npy", out="d", body_length=20.0, fps=25.0, cutoff=4.0, max_gap=0.2, on_long_gap="keep",
+             min_speed=0.3, n_blocks=4, arena="circle", wall_width=0.5, target="velocity", wall_approach=False,
+             arena_from="training", groupings=("pooled",), heading_loss="perpendicular", centre_attraction=False,
+             compare=False, repulsion=(1.0, 2.0), attraction=(6.0,), synchronisation=(3.0, 5.0), wall=(0.5,),
+             verbose=False),
+    ),
 }
 
 #: a bad value on each study's command line and the message it is refused with
@@ -168,11 +192,12 @@ REFUSED = {
     "model_selection": ("--n-jobs 0", "n_jobs must be a non-zero integer, got 0"),
     "sheep_recovery": ("--replicates 1", "n_replicates must be an integer >= 2, got 1"),
     "performance": ("report --sim-runs 0", "sim_runs must be a positive integer, got 0"),
-    "harem": ("--lowpass 0", "lowpass must be None or a positive number, got 0.0"),
+    "harem": ("--lowpass 0", "lowpass must be None or a positive finite number, got 0.0"),
     "ablation": ("--n-boot 0", "n_boot must be None or a positive integer, got 0"),
     "bc_learning_curve": ("--seeds 0 --eval-seed 0",
                           "eval_seed must differ from the training seeds [0], got 0"),
     "bc_generalisation": ("--test-sizes 0", "test_sizes must be a non-empty sequence of positive integers, got (0,)"),
+    "fish": ("--blocks 2", "n_blocks must be an integer >= 3, got 2"),
 }
 
 

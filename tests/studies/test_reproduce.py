@@ -42,7 +42,7 @@ def test_a_converted_study_has_its_headline_rows_beside_it_and_no_copy_here():
     import importlib
 
     for name in ("heuristic", "model_selection", "time_varying", "nonlinear", "harem", "ablation",
-                 "bc_learning_curve", "bc_generalisation"):
+                 "bc_learning_curve", "bc_generalisation", "fish"):
         module = importlib.import_module(f"studies.{name}")
         assert module.STUDY.headline_rows is module.headline_rows and module.STUDY.name == name
         assert entry.STUDIES[name].entry == f"studies.{name}:reproduce"
