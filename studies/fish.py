@@ -17,10 +17,10 @@ inertia alone by nested cross-validation over the blocks
 step ahead). The final model has the radii chosen on all blocks. ``compare`` also runs the
 other target, wall and arena source, each changed alone (``variants``; not in quick mode).
 The study follows the contract of :mod:`studies._common`: its command line is made from
-:class:`FishConfig`. Files in ``--out``:
-``summary.json``, ``run.json``, ``folds.csv``, ``per_fish.csv``, ``coefficients.csv``, ``selection.csv``,
-``cutoff.csv``, ``arena.png``, ``coefficients.png``, ``errors.png``, ``cutoff.png``,
-``report.md``. The method and the results: ``docs/studies/fish.md``.
+:class:`FishConfig`. Files in ``--out``: ``summary.json``, ``run.json``, ``folds.csv``,
+``per_fish.csv``, ``coefficients.csv``, ``selection.csv``, ``cutoff.csv``, ``arena.png``,
+``coefficients.png``, ``errors.png``, ``cutoff.png``, ``report.md``. The method and the
+results: ``docs/studies/fish.md``.
 """
 
 from __future__ import annotations
