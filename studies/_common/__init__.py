@@ -5,7 +5,8 @@ Submodules, by concern:
 ============  =====================================================================================
 ``config``    :func:`setting` and :class:`StudyConfig`: a study's settings with their help, quick
               values and checkers; ``effective()``, ``validate()``, ``record()``
-``checks``    the checkers of settings (``positive_int``, ``sequence_of(...)``, ...)
+``checks``    the checkers of settings (``positive_int``, ``sequence_of(...)``, ...): those of
+              :mod:`forcefit.validation`, called ``check(value, name)``
 ``cli``       options made from settings dataclasses and back; :class:`Mode`, :class:`Commands`
 ``study``     :class:`Result`, :class:`StudyDefinition` (the generated ``main`` and
               ``reproduce``), :func:`start`

@@ -60,7 +60,7 @@ class Setting:
 
     help: str
     quick: Any = NOT_QUICK
-    check: Callable[[str, Any], None] | None = None
+    check: Callable[[Any, str], Any] | None = None
     choices: tuple[Any, ...] | None = None
     option: str | None = None
     metavar: str | None = None
@@ -74,7 +74,7 @@ def setting(
     *,
     help: str,
     quick: Any = NOT_QUICK,
-    check: Callable[[str, Any], None] | None = None,
+    check: Callable[[Any, str], Any] | None = None,
     choices: Sequence[Any] | None = None,
     option: str | None = None,
     metavar: str | None = None,
@@ -97,7 +97,8 @@ def setting(
         configuration (set it when ``run`` reads ``config.quick``, to choose smaller data say);
         by default the quick values say everything and ``quick`` becomes False.
     check : callable, optional
-        ``check(name, value)`` raising ValueError (:mod:`studies._common.checks`).
+        ``check(value, name)`` raising ValueError (:mod:`studies._common.checks`, the checkers
+        of :mod:`forcefit.validation`).
     choices : sequence, optional
         The allowed values (of every item, for a tuple); checked too.
     option : str, optional
@@ -227,8 +228,8 @@ def default_of(f: dataclasses.Field[Any]) -> Any:
     raise TypeError(f"field {f.name!r} has no default")
 
 
-def _checks(meta: Setting, value: Any) -> list[Callable[[str, Any], None]]:
-    found: list[Callable[[str, Any], None]] = []
+def _checks(meta: Setting, value: Any) -> list[Callable[[Any, str], Any]]:
+    found: list[Callable[[Any, str], Any]] = []
     if meta.check is not None:
         found.append(meta.check)
     if meta.choices is not None:
@@ -251,7 +252,7 @@ def check_settings(values: Any) -> None:
     for f, meta in settings(type(values)):
         value = getattr(values, f.name)
         for check in _checks(meta, value):
-            check(f.name, value)
+            check(value, f.name)
 
 
 @dataclass(frozen=True)

@@ -98,7 +98,7 @@ def test_every_setting_is_checked_with_a_message_that_names_it():
         DemoConfig(sizes=()).validate()
     with pytest.raises(ValueError, match=r"kind must be one of \['a', 'b'\], got 'c'"):
         DemoConfig(kind="c").validate()
-    with pytest.raises(ValueError, match="rate must be None or a positive number, got -1"):
+    with pytest.raises(ValueError, match="rate must be None or a positive finite number, got -1"):
         DemoConfig(rate=-1).validate()
     with pytest.raises(ValueError, match="kind 'b' takes at most 100 episodes, got 125"):
         DemoConfig(kind="b").effective()
@@ -175,12 +175,12 @@ def test_repeated_names_between_the_config_and_a_mode_are_refused():
 def test_integer_at_least_names_its_bound():
     from studies._common import integer_at_least, sequence_of
 
-    integer_at_least(2)("replicates", 2)
+    assert integer_at_least(2)(2, "replicates") == 2
     for bad in (1, 2.0, True):
         with pytest.raises(ValueError, match=rf"^replicates must be an integer >= 2, got {bad!r}$"):
-            integer_at_least(2)("replicates", bad)
+            integer_at_least(2)(bad, "replicates")
     with pytest.raises(ValueError, match=r"^sizes must be a non-empty sequence of integers >= 2, got \(1,\)$"):
-        sequence_of(integer_at_least(2))("sizes", (1,))
+        sequence_of(integer_at_least(2))((1,), "sizes")
 
 
 @dataclass(frozen=True)

@@ -248,7 +248,7 @@ def test_refusals_of_other_bad_input(tmp_path, capsys):
     assert main(["--data", str(path), "--quick", "--quiet"]) == 2
     assert "quick selects the small synthetic harem" in capsys.readouterr().err
     assert main(["--width", "-1", "--quiet"]) == 2  # the shared checker's words
-    assert "width must be a non-negative number, got -1.0" in capsys.readouterr().err
+    assert "width must be a non-negative finite number, got -1.0" in capsys.readouterr().err
 
 
 def test_the_record_and_the_headline_rows(quick):
