@@ -80,6 +80,7 @@ nav:
           - forcefit.synthetic: api/forcefit/synthetic.md
           - forcefit.datasets: api/forcefit/datasets.md
           - forcefit.cli: api/forcefit/cli.md
+          - forcefit.validation: api/forcefit/validation.md
       - dogsim:
           - api/dogsim/index.md
           - dogsim.flock: api/dogsim/flock.md
