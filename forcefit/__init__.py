@@ -7,6 +7,9 @@ whose non-negative coefficients are fitted with cvxpy and CLARABEL (:mod:`forcef
 (:mod:`forcefit.nonlinear`), and judged by rollouts (:mod:`forcefit.metrics`,
 :mod:`forcefit.selection`).
 
+Arguments are checked with :mod:`forcefit.validation` (each error names the argument, what it
+must be and what came), whose checkers dogsim, the studies and users' own terms share.
+
 The public API is importable from the package itself (``from forcefit import ForceModel``) as
 well as from its modules. Names are loaded on first use, so ``import forcefit`` (and
 ``import forcefit.terms``, which the simulator needs) does not import cvxpy or casadi.
