@@ -11,11 +11,9 @@ Every study is an entry of :data:`STUDIES`: its ``"module:function"``, where
 ``function(out, quick, n_jobs, verbose)`` runs the study into ``out / <name>`` and returns a result
 with ``out`` (its directory), ``summary`` and ``seconds``, having written ``summary.json`` (what
 the configuration and seeds determine), ``run.json`` (times, paths), ``report.md`` and its
-figures there. For a study converted to the contract of :mod:`studies._common` the function is
-the ``reproduce`` its :class:`~studies._common.StudyDefinition` generates, and the report's
-headline rows are its ``headline_rows``; the others keep their own ``reproduce`` and their
-readers in :data:`UNCONVERTED_HEADLINES` until they are converted. Modules are imported only
-when their study runs.
+figures there. Every study follows the contract of :mod:`studies._common`: the function is the
+``reproduce`` its :class:`~studies._common.StudyDefinition` generates, and the report's headline
+rows are its ``headline_rows``. Modules are imported only when their study runs.
 
 :func:`reproduce` runs the studies in turn and writes ``<out>/report.md``, a self-contained
 ``<out>/report.html`` (figures embedded) and ``<out>/studies.json``:
@@ -46,7 +44,7 @@ import re
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -442,24 +440,18 @@ def report_markdown(reproduction: Reproduction, run: dict[str, Any]) -> str:
 
 
 # -- headline numbers: the thesis's beside ours, read from each study's summary ------------------
-#: the headline readers of the studies not yet converted to the study contract of
-#: :mod:`studies._common`; a converted study has its ``headline_rows`` beside it
-UNCONVERTED_HEADLINES: dict[str, Callable[[dict[str, Any]], list[tuple[str, str, str]]]] = {}
-
-
 def headline_rows(name: str, summary: dict[str, Any], config: Any = None) -> list[tuple[str, str, str]]:
     """``(quantity, thesis, ours)`` rows of a study for the combined report.
 
     The reader is the ``headline_rows(summary)`` of the study's module: the module of
     ``config`` (the result's configuration) when given, else of the study's entry in
-    :data:`STUDIES`; for a study without one, its reader in :data:`UNCONVERTED_HEADLINES`. No
-    rows when the summary lacks the numbers.
+    :data:`STUDIES`. No rows when the summary lacks the numbers.
     """
     if config is not None:
         module = type(config).__module__
     else:
         module = STUDIES[name].entry.partition(":")[0] if name in STUDIES else ""
-    reader = getattr(sys.modules.get(module), "headline_rows", None) or UNCONVERTED_HEADLINES.get(name)
+    reader = getattr(sys.modules.get(module), "headline_rows", None)
     if reader is None:
         return []
     try:

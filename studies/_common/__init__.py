@@ -21,7 +21,7 @@ stream a :class:`Progress` names); ``python -m studies reproduce`` installs prog
 
 The study contract
 ------------------
-A study module is *converted* to the contract when it has:
+Every study module has:
 
 1. ``Config``: a frozen dataclass subclassing :class:`StudyConfig`, with
    ``study: ClassVar[str] = "<name>"`` and every field a ``setting(default, help=...)`` that
@@ -36,8 +36,7 @@ A study module is *converted* to the contract when it has:
    ``report.md`` and its figures into ``out``, and returns :class:`Result` (a subclass only to add
    attributes of its own).
 3. ``headline_rows(summary)``: the rows ``(quantity, the thesis's number, ours)`` of the combined
-   report, beside the study; its reader is removed from
-   ``studies.reproduce.UNCONVERTED_HEADLINES``.
+   report, beside the study (``studies.reproduce`` reads them from there).
 4. ``STUDY = StudyDefinition(Config, run, headline_rows, description="...")``,
    ``main = STUDY.main``, ``reproduce = STUDY.reproduce`` and
    ``if __name__ == "__main__": sys.exit(main())``: no ``build_parser``, no argparse, no

@@ -38,17 +38,15 @@ def test_every_registered_study_has_the_entry_signature():
         assert study.thesis
 
 
-def test_a_converted_study_has_its_headline_rows_beside_it_and_no_copy_here():
+def test_every_study_has_its_headline_rows_beside_it_and_no_copy_here():
     import importlib
 
-    for name in ("heuristic", "model_selection", "time_varying", "nonlinear", "harem", "ablation",
-                 "bc_learning_curve", "bc_generalisation", "fish"):
+    for name in entry.STUDIES:
         module = importlib.import_module(f"studies.{name}")
         assert module.STUDY.headline_rows is module.headline_rows and module.STUDY.name == name
         assert entry.STUDIES[name].entry == f"studies.{name}:reproduce"
         assert entry._resolve(entry.STUDIES[name].entry) == module.STUDY.reproduce
-        assert name not in entry.UNCONVERTED_HEADLINES
-    assert set(entry.UNCONVERTED_HEADLINES) < set(entry.STUDIES)
+    assert not hasattr(entry, "UNCONVERTED_HEADLINES")
 
 
 def test_the_run_facts_go_to_run_json_and_the_results_stay(tmp_path):
