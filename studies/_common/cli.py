@@ -114,7 +114,13 @@ def add_arguments(target: argparse.ArgumentParser | argparse._ArgumentGroup, cls
     quick_values = []
     for f, meta in pairs:
         if f.name != "quick" and meta.quick is not NOT_QUICK:
-            option = option_of(f, meta, getattr(defaults, f.name), hints[f.name])
+            default = getattr(defaults, f.name)
+            option = option_of(f, meta, default, hints[f.name])
+            kind, many = value_type(hints[f.name])
+            if kind is bool and not many and not callable(meta.quick):
+                if meta.quick != default:
+                    quick_values.append(option)  # the switch that quick mode throws
+                continue
             shown = repr(meta.quick) if callable(meta.quick) else _shown(meta.quick)
             quick_values.append(f"{option} {shown}")
     for f, meta in pairs:
