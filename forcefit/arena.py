@@ -30,7 +30,8 @@ from scipy.spatial import ConvexHull, QhullError
 from forcefit._typing import FloatArray
 from forcefit.data import Trajectories, TrajectorySet
 from forcefit.geometry import Geometry, Vector
-from forcefit.terms import ForceTerm, _positive
+from forcefit.terms import ForceTerm
+from forcefit.validation import finite_number, non_negative_number, positive_number
 
 Shape = Literal["auto", "circle", "rectangle"]
 
@@ -47,22 +48,13 @@ __all__ = [
 # -- the wall terms -------------------------------------------------------------------------------
 def _check_wall(term: ForceTerm) -> None:
     """The parameters every wall has: distance (a radius), width and approach."""
-    _positive(term.distance, f"{type(term).__name__} distance")  # type: ignore[attr-defined]
-    _positive(term.width, f"{type(term).__name__} width", allow_zero=True)  # type: ignore[attr-defined]
+    positive_number(term.distance, f"{type(term).__name__} distance")  # type: ignore[attr-defined]
+    non_negative_number(term.width, f"{type(term).__name__} width")  # type: ignore[attr-defined]
     if not isinstance(term.approach, bool | np.bool_):  # type: ignore[attr-defined]
         raise ValueError(
             f"{type(term).__name__} approach must be True or False, got "
             f"{term.approach!r}"  # type: ignore[attr-defined]
         )
-
-
-def _finite(value: Any, what: str) -> None:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be a number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ValueError(f"{what} must be a finite number, got {value!r}")
 
 
 class CircularWall(ForceTerm):
@@ -131,9 +123,9 @@ class CircularWall(ForceTerm):
         self._validate()
 
     def _validate(self) -> None:
-        _finite(self.centre_x, "CircularWall centre_x")
-        _finite(self.centre_y, "CircularWall centre_y")
-        _positive(self.arena_radius, "CircularWall arena_radius")
+        finite_number(self.centre_x, "CircularWall centre_x")
+        finite_number(self.centre_y, "CircularWall centre_y")
+        positive_number(self.arena_radius, "CircularWall arena_radius")
         _check_wall(self)
 
     def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
@@ -208,7 +200,7 @@ class RectangularWall(ForceTerm):
 
     def _validate(self) -> None:
         for edge in ("x_min", "x_max", "y_min", "y_max"):
-            _finite(getattr(self, edge), f"RectangularWall {edge}")
+            finite_number(getattr(self, edge), f"RectangularWall {edge}")
         for low, high in (("x_min", "x_max"), ("y_min", "y_max")):
             if not float(getattr(self, low)) < float(getattr(self, high)):
                 raise ValueError(

@@ -36,6 +36,7 @@ from forcefit.library import (
 from forcefit.metrics import directional_error, rollout_rmse
 from forcefit.regressors import NonNegativeLeastSquares, solve_many
 from forcefit.terms import Scene
+from forcefit.validation import non_negative_number
 
 Grouping = Literal["specific", "shared", "pooled"]
 ALL = "*"
@@ -405,8 +406,7 @@ class ForceModel(BaseEstimator):
                 f"singular design: the reference term {self.reference!r} is parallel to every "
                 "observed heading (or zero), so the relative coefficients are undetermined"
             )
-        if not (np.isfinite(self.min_activity) and self.min_activity >= 0):
-            raise ValueError(f"min_activity must be a non-negative number, got {self.min_activity!r}")
+        non_negative_number(self.min_activity, "min_activity")
         blocks = []
         for r in rows:
             X_b = design.X[r]

@@ -29,7 +29,15 @@ from scipy.signal import butter, filtfilt
 
 from forcefit._typing import BoolArray, FloatArray
 from forcefit.data import Trajectories, TrajectorySet
-from forcefit.data._checks import as_number
+from forcefit.validation import (
+    finite_number,
+    integer,
+    non_negative_int,
+    non_negative_number,
+    one_of,
+    positive_int,
+    positive_number,
+)
 
 __all__ = [
     "DEFAULT_CUTOFF_HZ",
@@ -62,13 +70,6 @@ def _check_trajectories(traj: Any, what: str = "traj") -> Trajectories:
             f"{what} must be Trajectories or a TrajectorySet, got {type(traj).__name__}"
         )
     return traj
-
-
-def _number(value: Any, what: str) -> float:
-    number = as_number(value, what)
-    if not math.isfinite(number):
-        raise ValueError(f"{what} must be finite, got {value!r}")
-    return number
 
 
 # --------------------------------------------------------------------------------------------
@@ -143,9 +144,8 @@ def lowpass(
     if isinstance(traj, TrajectorySet):
         return traj.map(lambda t: lowpass(t, cutoff=cutoff, order=order))
     traj = _check_trajectories(traj)
-    cutoff = _number(cutoff, "cutoff")
-    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 1:
-        raise ValueError(f"order must be a positive integer, got {order!r}")
+    cutoff = finite_number(cutoff, "cutoff")
+    order = positive_int(order, "order")
     nyquist = traj.fps / 2
     if not 0 < cutoff < nyquist:
         raise ValueError(
@@ -217,8 +217,7 @@ def residual_cutoff(
     """
     if not isinstance(data, TrajectorySet):
         data = TrajectorySet([_check_trajectories(data, "data")])
-    if isinstance(n_cutoffs, bool) or not isinstance(n_cutoffs, int | np.integer) or n_cutoffs < 4:
-        raise ValueError(f"n_cutoffs must be an integer of at least 4, got {n_cutoffs!r}")
+    n_cutoffs = integer(4)(n_cutoffs, "n_cutoffs")
     rates = {t.fps for t in data}
     if len(rates) != 1:
         raise ValueError(f"residual_cutoff needs one frame rate, got {sorted(rates)}")
@@ -316,18 +315,9 @@ def fill_gaps(
     -------
     Trajectories, or TrajectorySet with ``"split"`` or when ``traj`` is a TrajectorySet
     """
-    if on_long_gap not in ("raise", "split", "keep"):
-        raise ValueError(f"on_long_gap must be 'raise', 'split' or 'keep', got {on_long_gap!r}")
-    if isinstance(max_gap, bool) or not isinstance(max_gap, (int, np.integer)) or max_gap < 0:
-        raise ValueError(
-            f"max_gap must be a non-negative integer number of frames, got {max_gap!r}"
-        )
-    if (
-        isinstance(min_frames, bool)
-        or not isinstance(min_frames, (int, np.integer))
-        or min_frames < 1
-    ):
-        raise ValueError(f"min_frames must be a positive integer, got {min_frames!r}")
+    one_of(("raise", "split", "keep"))(on_long_gap, "on_long_gap")
+    max_gap = non_negative_int(max_gap, "max_gap")
+    min_frames = positive_int(min_frames, "min_frames")
     if isinstance(traj, TrajectorySet):
         return traj.map(lambda t: fill_gaps(t, max_gap, on_long_gap, min_frames))
     traj = _check_trajectories(traj)
@@ -402,8 +392,7 @@ def complete_pieces(
     TrajectorySet
         The pieces (instance labels as :func:`fill_gaps` gives them); empty when none is left.
     """
-    if on_long_gap not in ("split", "keep"):
-        raise ValueError(f"on_long_gap must be 'split' or 'keep', got {on_long_gap!r}")
+    one_of(("split", "keep"))(on_long_gap, "on_long_gap")
     filled = fill_gaps(traj, max_gap, on_long_gap=on_long_gap, min_frames=min_frames)  # type: ignore[call-overload]
     pieces = []
     for piece in filled if isinstance(filled, TrajectorySet) else [filled]:
@@ -559,9 +548,7 @@ def to_body_lengths(
             f"instance {traj.instance!r} (units {traj.units!r}) has no body_length; pass "
             f"body_length=... in {traj.units}"
         )
-    length = _number(length, "body_length")
-    if length <= 0:
-        raise ValueError(f"body_length must be positive, got {length!r}")
+    length = positive_number(length, "body_length")
     return traj.replace(positions=traj.positions / length, units="BL", body_length=None)
 
 
@@ -655,15 +642,12 @@ def moving_mask(
             f"{traj.instance!r} is in {traj.units!r}; convert it with to_body_lengths, or give "
             f"min_displacement and min_speed in {traj.units}"
         )
-    displacement = _number(
+    displacement = non_negative_number(
         MIN_DISPLACEMENT_BL if min_displacement is None else min_displacement, "min_displacement"
     )
-    speed_limit = _number(MIN_SPEED_BL_PER_S if min_speed is None else min_speed, "min_speed")
-    if displacement < 0 or speed_limit < 0:
-        raise ValueError(
-            f"min_displacement and min_speed must be non-negative, got {displacement!r} and "
-            f"{speed_limit!r}"
-        )
+    speed_limit = non_negative_number(
+        MIN_SPEED_BL_PER_S if min_speed is None else min_speed, "min_speed"
+    )
     positions = traj.positions
     observed = np.isfinite(positions).all(axis=2)  # (n_frames, n_agents)
     first = positions[observed.argmax(axis=0), np.arange(traj.n_agents)]  # (n_agents, 2)

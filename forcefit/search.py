@@ -56,6 +56,7 @@ from forcefit.preprocess import moving_mask
 from forcefit.regressors import NonNegativeLeastSquares, NonNegativeLinearModel, solve_many
 from forcefit.splitters import ContiguousBlocks
 from forcefit.terms import ForceTerm, Inertia
+from forcefit.validation import non_negative_number
 
 __all__ = [
     "BlockDesigns",
@@ -352,8 +353,7 @@ class RadiusSearch:
             raise ValueError(
                 f"groupings must be a non-empty tuple of 'shared' and/or 'pooled', got {groupings!r}"
             )
-        if not (isinstance(min_activity, int | float) and np.isfinite(min_activity)) or min_activity < 0:
-            raise ValueError(f"min_activity must be a non-negative number, got {min_activity!r}")
+        non_negative_number(min_activity, "min_activity")
         if regressor is not None and not isinstance(regressor, NonNegativeLinearModel):
             raise TypeError(
                 f"regressor must be a forcefit non-negative regressor, got {type(regressor).__name__}"

@@ -33,14 +33,13 @@ from sklearn.model_selection import BaseCrossValidator
 
 from forcefit._typing import IntArray
 from forcefit.data import Trajectories, TrajectorySet
+from forcefit.validation import integer
 
 __all__ = ["ContiguousBlocks", "block_edges", "contiguous_blocks"]
 
 
 def _n_blocks(n_blocks: Any, what: str = "n_blocks") -> int:
-    if isinstance(n_blocks, bool) or not isinstance(n_blocks, int | np.integer) or n_blocks < 2:
-        raise ValueError(f"{what} must be an integer of at least 2, got {n_blocks!r}")
-    return int(n_blocks)
+    return integer(2)(n_blocks, what)
 
 
 def block_edges(n_frames: int, n_blocks: int) -> IntArray:
@@ -65,10 +64,7 @@ def block_edges(n_frames: int, n_blocks: int) -> IntArray:
     array([  0, 102, 203, 305, 406, 508])
     """
     n_blocks = _n_blocks(n_blocks)
-    if isinstance(n_frames, bool) or not isinstance(n_frames, int | np.integer):
-        raise ValueError(f"n_frames must be an integer, got {n_frames!r}")
-    if n_frames < n_blocks:
-        raise ValueError(f"n_frames must be at least n_blocks={n_blocks}, got {n_frames}")
+    n_frames = integer(n_blocks)(n_frames, "n_frames")
     return np.linspace(0, n_frames, n_blocks + 1).round().astype(int)
 
 

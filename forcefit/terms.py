@@ -82,12 +82,6 @@ from forcefit.validation import non_negative_number, number, optional, positive_
 _radius_or_inf = number(0, low_open=True, allow_inf=True)
 
 
-def _positive(value: Any, what: str, *, allow_inf: bool = False, allow_zero: bool = False) -> None:
-    """The check of a radius (``allow_zero`` for a width) that :mod:`forcefit.arena` imports:
-    :func:`forcefit.validation.number` from 0, open unless ``allow_zero``."""
-    number(0, low_open=not allow_zero, allow_inf=allow_inf)(value, what)
-
-
 class ForceTerm:
     """A named feature of the scene: one 2-vector per agent per moment.
 

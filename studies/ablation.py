@@ -54,9 +54,9 @@ from matplotlib.figure import Figure
 from forcefit.data import TrajectorySet
 from forcefit.model import ForceModel
 from forcefit.selection import METRICS, ablation, bootstrap_coefficients
+from forcefit.validation import number
 from studies._common import (
     Cache,
-    Check,
     Progress,
     Result,
     StudyConfig,
@@ -65,7 +65,6 @@ from studies._common import (
     file_digest,
     fmt,
     fps_setting,
-    is_number,
     json_ready,
     non_negative_int,
     optional,
@@ -154,7 +153,7 @@ class Config(StudyConfig):
         None, check=optional(positive_int),
         help=f"bootstrap refits of the coefficients (default {N_BOOT_COEFFICIENTS[0]}; quick {N_BOOT_COEFFICIENTS[1]})",
     )
-    confidence: float = setting(0.95, check=Check("a number in (0, 1)", lambda v: is_number(v) and 0 < v < 1),
+    confidence: float = setting(0.95, check=number(0, 1, low_open=True, high_open=True),
                                 help="level of the bootstrap intervals")
     cache: bool = setting(True, option="--fresh", help="ignore the cache of finished steps")
 

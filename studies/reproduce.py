@@ -51,6 +51,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from forcefit.validation import positive_int
 from studies._common import Reporter, json_ready, reporting, write_json_atomically
 
 
@@ -168,8 +169,7 @@ def backend(name: str = "loky", jobs: int = 1, scheduler: str | None = None) -> 
 
     if name not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+    positive_int(jobs, "jobs")
     if scheduler is not None and name != "dask":
         raise ValueError(f"scheduler is only used with backend 'dask', got backend {name!r}")
     if name == "loky":

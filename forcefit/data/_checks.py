@@ -15,17 +15,10 @@ from typing import IO, Any
 import numpy as np
 
 from forcefit._typing import FloatArray
-from forcefit.validation import number, optional, positive_number
+from forcefit.validation import optional, positive_number
 
 #: what the readers and writers take: a path or an open text buffer
 PathOrBuffer = str | os.PathLike[str] | IO[str]
-
-
-def as_number(value: Any, what: str, expected: str = "a number") -> float:
-    """``float(value)`` of a number (not a bool, not a string; NaN and inf pass), or a ValueError
-    ``"{what} must be {expected}, got {value!r}"``: :func:`forcefit.validation.number`, for
-    :mod:`forcefit.preprocess`, whose messages say what the number is for."""
-    return number(allow_inf=True, allow_nan=True, kind=expected)(value, what)
 
 
 def check_body_length(body_length: Any, units: str) -> float | None:

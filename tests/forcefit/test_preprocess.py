@@ -161,7 +161,7 @@ def test_fill_gaps_on_a_set_and_validation():
     ts = TrajectorySet([_gappy(), _gappy().replace(instance="h2")])
     assert fill_gaps(ts, 3, "split").instances == ("h1/0", "h1/1", "h2/0", "h2/1")
     assert fill_gaps(ts, 4).instances == ("h1", "h2")
-    with pytest.raises(ValueError, match="on_long_gap must be 'raise', 'split' or 'keep'"):
+    with pytest.raises(ValueError, match=r"on_long_gap must be one of \['raise', 'split', 'keep'\]"):
         fill_gaps(_gappy(), 3, "bridge")
     with pytest.raises(ValueError, match="max_gap must be a non-negative integer"):
         fill_gaps(_gappy(), -1)
@@ -291,7 +291,7 @@ def test_to_body_lengths():
         to_body_lengths(bl)
     with pytest.raises(ValueError, match="has no body_length; pass body_length=... in px"):
         to_body_lengths(traj.replace(body_length=None))
-    with pytest.raises(ValueError, match="body_length must be positive"):
+    with pytest.raises(ValueError, match="body_length must be a positive finite number"):
         to_body_lengths(traj, -3.0)
     ts = TrajectorySet([traj.replace(instance="a"), traj.replace(instance="b")])
     out = to_body_lengths(ts, {"b": 84.0})
@@ -380,7 +380,7 @@ def test_residual_cutoff_refuses_mixed_frame_rates_and_noiseless_data():
         residual_cutoff(mixed)
     with pytest.raises(ValueError, match="found no tracking-noise level"):
         residual_cutoff(Trajectories(smooth, 30.0))
-    with pytest.raises(ValueError, match="n_cutoffs must be an integer of at least 4"):
+    with pytest.raises(ValueError, match="n_cutoffs must be an integer >= 4"):
         residual_cutoff(Trajectories(smooth, 30.0), n_cutoffs=2)
 
 
@@ -396,5 +396,5 @@ def test_complete_pieces_fill_split_and_trim():
     kept = complete_pieces(Trajectories(positions, 30.0), 3, on_long_gap="keep", min_frames=5)
     assert [p.n_frames for p in kept] == [57]
     assert len(complete_pieces(Trajectories(positions, 30.0), 3, min_frames=40)) == 0
-    with pytest.raises(ValueError, match="on_long_gap must be 'split' or 'keep'"):
+    with pytest.raises(ValueError, match=r"on_long_gap must be one of \['split', 'keep'\]"):
         complete_pieces(Trajectories(positions, 30.0), 3, on_long_gap="raise")

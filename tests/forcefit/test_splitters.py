@@ -24,9 +24,9 @@ def recording():
 def test_block_edges_cut_nearly_equal_contiguous_blocks():
     np.testing.assert_array_equal(block_edges(508, 5), [0, 102, 203, 305, 406, 508])
     np.testing.assert_array_equal(block_edges(10, 3), [0, 3, 7, 10])
-    with pytest.raises(ValueError, match="n_blocks must be an integer of at least 2, got 1"):
+    with pytest.raises(ValueError, match="n_blocks must be an integer >= 2, got 1"):
         block_edges(10, 1)
-    with pytest.raises(ValueError, match="n_frames must be at least n_blocks=5, got 3"):
+    with pytest.raises(ValueError, match="n_frames must be an integer >= 5, got 3"):
         block_edges(3, 5)
 
 
