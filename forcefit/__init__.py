@@ -26,122 +26,33 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-#: public name -> the module that defines it
-_EXPORTS: dict[str, str] = {
-    **dict.fromkeys(
-        (
-            "MissingDataWarning",
-            "Trajectories",
-            "TrajectorySet",
-            "from_arrays",
-            "read_csv",
-            "read_idtracker",
-            "read_tracker",
-            "write_csv",
-        ),
-        "forcefit.data",
-    ),
-    **dict.fromkeys(
-        ("ArrayGeometry", "Geometry", "NoSymbolicForm", "Scene", "zone_gate"), "forcefit.geometry"
-    ),
-    **dict.fromkeys(
-        (
-            "CentreAttraction",
-            "DogRepulsion",
-            "ForceTerm",
-            "HerderRepulsion",
-            "Inertia",
-            "NeighbourAttraction",
-            "NeighbourRepulsion",
-            "StrombomRepulsion",
-            "Synchronisation",
-            "force_term",
-        ),
-        "forcefit.terms",
-    ),
-    **dict.fromkeys(("DesignMatrix", "ForceLibrary", "harem", "sheep"), "forcefit.library"),
-    **dict.fromkeys(
-        (
-            "Arena",
-            "CircularWall",
-            "RectangularWall",
-            "estimate_arena",
-            "minimum_enclosing_circle",
-            "plot_arena",
-        ),
-        "forcefit.arena",
-    ),
-    **dict.fromkeys(("ContiguousBlocks", "block_edges", "contiguous_blocks"), "forcefit.splitters"),
-    **dict.fromkeys(
-        ("BlockDesigns", "RadiusSearch", "held_out_errors", "nested_cross_validation"),
-        "forcefit.search",
-    ),
-    **dict.fromkeys(
-        (
-            "NonNegativeElasticNet",
-            "NonNegativeLasso",
-            "NonNegativeLeastSquares",
-            "NonNegativeRidge",
-            "SolverError",
-            "TimeVaryingCoefficients",
-            "solve_many",
-        ),
-        "forcefit.regressors",
-    ),
-    **dict.fromkeys(
-        ("ForceModel", "Rollout", "inactive_terms", "refine_heading", "simulate_models"),
-        "forcefit.model",
-    ),
-    **dict.fromkeys(
-        (
-            "directional_error",
-            "information_criteria",
-            "mean_directional_error",
-            "rollout_rmse",
-            "velocity_r2",
-        ),
-        "forcefit.metrics",
-    ),
-    **dict.fromkeys(
-        (
-            "ablation",
-            "bootstrap_coefficients",
-            "compare_libraries",
-            "cross_validate_model",
-            "grid_search",
-            "in_sample_criteria",
-            "model_scorer",
-        ),
-        "forcefit.selection",
-    ),
-    **dict.fromkeys(
-        (
-            "RadiiFit",
-            "TrajectoryMatch",
-            "fit_radii",
-            "library_radii",
-            "match_trajectories",
-            "radii_profile",
-            "rollout_errors",
-            "window_rmse",
-            "with_radii",
-        ),
-        "forcefit.nonlinear",
-    ),
-    **dict.fromkeys(
-        (
-            "complete_pieces",
-            "correct_drift",
-            "fill_gaps",
-            "lowpass",
-            "moving_mask",
-            "residual_cutoff",
-            "to_body_lengths",
-        ),
-        "forcefit.preprocess",
-    ),
-    **dict.fromkeys(("load_harem", "zebrafish_path"), "forcefit.datasets"),
+#: the public API, by the module that defines it
+_PUBLIC: dict[str, str] = {
+    "forcefit.data": "Trajectories TrajectorySet from_arrays read_csv write_csv read_idtracker "
+    "read_tracker MissingDataWarning",
+    "forcefit.geometry": "Scene Geometry ArrayGeometry NoSymbolicForm zone_gate",
+    "forcefit.terms": "ForceTerm force_term Inertia HerderRepulsion DogRepulsion NeighbourRepulsion "
+    "StrombomRepulsion NeighbourAttraction Synchronisation CentreAttraction",
+    "forcefit.arena": "Arena CircularWall RectangularWall estimate_arena minimum_enclosing_circle "
+    "plot_arena",
+    "forcefit.library": "ForceLibrary DesignMatrix harem sheep",
+    "forcefit.regressors": "NonNegativeLeastSquares NonNegativeRidge NonNegativeLasso "
+    "NonNegativeElasticNet TimeVaryingCoefficients SolverError solve_many",
+    "forcefit.model": "ForceModel Rollout simulate_models refine_heading inactive_terms",
+    "forcefit.metrics": "directional_error mean_directional_error velocity_r2 rollout_rmse "
+    "information_criteria",
+    "forcefit.selection": "ablation bootstrap_coefficients compare_libraries cross_validate_model "
+    "grid_search in_sample_criteria model_scorer",
+    "forcefit.splitters": "ContiguousBlocks contiguous_blocks block_edges",
+    "forcefit.search": "RadiusSearch BlockDesigns nested_cross_validation held_out_errors",
+    "forcefit.nonlinear": "fit_radii RadiiFit radii_profile library_radii with_radii "
+    "match_trajectories TrajectoryMatch window_rmse rollout_errors",
+    "forcefit.preprocess": "lowpass residual_cutoff fill_gaps complete_pieces correct_drift "
+    "to_body_lengths moving_mask",
+    "forcefit.datasets": "load_harem zebrafish_path",
 }
+#: public name -> the module that defines it
+_EXPORTS: dict[str, str] = {name: module for module, names in _PUBLIC.items() for name in names.split()}
 
 #: the submodules, importable as attributes of the package
 _SUBMODULES = (
@@ -161,6 +72,7 @@ _SUBMODULES = (
     "splitters",
     "synthetic",
     "terms",
+    "validation",
 )
 
 __all__ = sorted(_EXPORTS)

@@ -113,14 +113,7 @@ class CircularWall(ForceTerm):
         *,
         name: str | None = None,
     ) -> None:
-        self.centre_x = centre_x
-        self.centre_y = centre_y
-        self.arena_radius = arena_radius
-        self.distance = distance
-        self.width = width
-        self.approach = approach
-        self._init_name(name)
-        self._validate()
+        self._set_parameters(locals())
 
     def _validate(self) -> None:
         finite_number(self.centre_x, "CircularWall centre_x")
@@ -188,15 +181,7 @@ class RectangularWall(ForceTerm):
         *,
         name: str | None = None,
     ) -> None:
-        self.x_min = x_min
-        self.x_max = x_max
-        self.y_min = y_min
-        self.y_max = y_max
-        self.distance = distance
-        self.width = width
-        self.approach = approach
-        self._init_name(name)
-        self._validate()
+        self._set_parameters(locals())
 
     def _validate(self) -> None:
         for edge in ("x_min", "x_max", "y_min", "y_max"):

@@ -181,6 +181,15 @@ class ForceTerm:
         """Largest neighbour distance the term looks at (0 when it needs no neighbour search)."""
         return 0.0
 
+    def _set_parameters(self, arguments: dict[str, Any]) -> None:
+        """Store a constructor's arguments as attributes of the same names (scikit-learn's
+        convention), take the name, and check them: ``self._set_parameters(locals())``."""
+        for key, value in arguments.items():
+            if key not in ("self", "name", "__class__"):
+                setattr(self, key, value)
+        self._init_name(arguments.get("name"))
+        self._validate()
+
     def _init_name(self, name: str | None) -> None:
         if name is not None and (not isinstance(name, str) or not name.isidentifier()):
             raise ValueError(f"name must be a Python identifier string, got {name!r}")
@@ -304,10 +313,7 @@ class HerderRepulsion(ForceTerm):
     radius_names = {"radius": "herder"}
 
     def __init__(self, radius: float = 9.0, width: float = 0.0, *, name: str | None = None) -> None:
-        self.radius = radius
-        self.width = width
-        self._init_name(name)
-        self._validate()
+        self._set_parameters(locals())
 
     def _validate(self) -> None:
         _radius_or_inf(self.radius, f"{type(self).__name__} radius")
@@ -360,11 +366,7 @@ class NeighbourRepulsion(ForceTerm):
     def __init__(
         self, radius: float = 4.0, normalise: str = "mean", width: float = 0.0, *, name: str | None = None
     ) -> None:
-        self.radius = radius
-        self.normalise = normalise
-        self.width = width
-        self._init_name(name)
-        self._validate()
+        self._set_parameters(locals())
 
     def _validate(self) -> None:
         positive_number(self.radius, f"{type(self).__name__} radius")
@@ -429,11 +431,7 @@ class NeighbourAttraction(ForceTerm):
     def __init__(
         self, inner: float = 4.0, outer: float = 7.0, width: float = 0.0, *, name: str | None = None
     ) -> None:
-        self.inner = inner
-        self.outer = outer
-        self.width = width
-        self._init_name(name)
-        self._validate()
+        self._set_parameters(locals())
 
     def _validate(self) -> None:
         non_negative_number(self.inner, "NeighbourAttraction inner")
@@ -482,10 +480,7 @@ class Synchronisation(ForceTerm):
     radius_names = {"radius": "synchronisation"}
 
     def __init__(self, radius: float = 10.0, width: float = 0.0, *, name: str | None = None) -> None:
-        self.radius = radius
-        self.width = width
-        self._init_name(name)
-        self._validate()
+        self._set_parameters(locals())
 
     def _validate(self) -> None:
         positive_number(self.radius, "Synchronisation radius")
@@ -516,9 +511,7 @@ class CentreAttraction(ForceTerm):
     default_name = "centre_attraction"
 
     def __init__(self, n_neighbours: int | None = None, *, name: str | None = None) -> None:
-        self.n_neighbours = n_neighbours
-        self._init_name(name)
-        self._validate()
+        self._set_parameters(locals())
 
     def _validate(self) -> None:
         optional(positive_int)(self.n_neighbours, "n_neighbours")

@@ -291,11 +291,32 @@ def _as_pair_vector(v: Any) -> PairVector:
     raise NoSymbolicForm(f"expected a vector of the symbolic geometry, got {type(v).__name__}")
 
 
+class _KnownNeighbours(Neighbours):
+    """Symbolic neighbours whose offsets, distances and unit offsets are built up front."""
+
+    def __init__(self, offset: PairVector, distance: Any, unit: PairVector) -> None:
+        self._offset = offset
+        self._distance = distance
+        self._unit = unit
+
+    @property
+    def offset(self) -> PairVector:
+        return self._offset
+
+    @property
+    def distance(self) -> Any:
+        return self._distance
+
+    @property
+    def unit(self) -> PairVector:
+        return self._unit
+
+
 # ---------------------------------------------------------------------------------------------
 # one frame of N symbolic agents (trajectory matching)
 
 
-class _StateNeighbours(Neighbours):
+class _StateNeighbours(_KnownNeighbours):
     def __init__(self, geometry: StateGeometry) -> None:
         N = geometry.n_agents
         X = geometry.X
@@ -312,24 +333,14 @@ class _StateNeighbours(Neighbours):
             ox[i, j], oy[i, j] = dx, dy
             d[i, j] = ca.sqrt(ca.fmax(n2, EPS2))
             ux[i, j], uy[i, j] = dx * inverse, dy * inverse
+        super().__init__(
+            PairVector(PairField(N, ox, -1), PairField(N, oy, -1)),
+            PairField(N, d, 1),
+            PairVector(PairField(N, ux, -1), PairField(N, uy, -1)),
+        )
         self.n = N
         self._pairs = pairs
-        self._distance = PairField(N, d, 1)
-        self._offset = PairVector(PairField(N, ox, -1), PairField(N, oy, -1))
-        self._unit = PairVector(PairField(N, ux, -1), PairField(N, uy, -1))
         self._geometry = geometry
-
-    @property
-    def offset(self) -> PairVector:
-        return self._offset
-
-    @property
-    def distance(self) -> PairField:
-        return self._distance
-
-    @property
-    def unit(self) -> PairVector:
-        return self._unit
 
     @property
     def previous_velocity(self) -> PairVector:
@@ -558,25 +569,15 @@ def _row(values: FloatArray) -> ca.DM:
     return ca.DM(np.asarray(values, dtype=float)[None])
 
 
-class _RowNeighbours(Neighbours):
+class _RowNeighbours(_KnownNeighbours):
     def __init__(self, constants: RowConstants) -> None:
         arrays = constants.pairs()
-        self._distance = ca.DM(arrays["d"])
-        self._offset = PairVector(ca.DM(arrays["ox"]), ca.DM(arrays["oy"]))
-        self._unit = PairVector(ca.DM(arrays["ux"]), ca.DM(arrays["uy"]))
+        super().__init__(
+            PairVector(ca.DM(arrays["ox"]), ca.DM(arrays["oy"])),
+            ca.DM(arrays["d"]),
+            PairVector(ca.DM(arrays["ux"]), ca.DM(arrays["uy"])),
+        )
         self._velocity = PairVector(ca.DM(arrays["vx"]), ca.DM(arrays["vy"]))
-
-    @property
-    def offset(self) -> PairVector:
-        return self._offset
-
-    @property
-    def distance(self) -> Any:
-        return self._distance
-
-    @property
-    def unit(self) -> PairVector:
-        return self._unit
 
     @property
     def previous_velocity(self) -> PairVector:
