@@ -9,7 +9,7 @@ Submodules, by concern:
               :mod:`forcefit.validation`, called ``check(value, name)``
 ``cli``       options made from settings dataclasses and back; :class:`Mode`, :class:`Commands`
 ``study``     :class:`Result`, :class:`StudyDefinition` (the generated ``main`` and
-              ``reproduce``), :func:`start`
+              ``reproduce``), :func:`start` and :func:`finish`
 ``progress``  :class:`Reporter`, :class:`Progress`, :func:`log`
 ``cells``     :class:`Cache`, :func:`read_cell`, :func:`run_cells`
 ``output``    JSON-ready values, atomic files, ``summary.json`` and ``run.json``, report tables
@@ -32,9 +32,10 @@ Every study module has:
    with ``quick=True`` when ``run`` reads ``config.quick``); rules between settings go in
    ``check()``; no ``effective()`` or ``validate()`` of its own, and no default written twice.
 2. ``run(config=None) -> Result``: it begins with ``config, out, clock = start(Config, config)``,
-   writes ``summary.json`` (``"config": config.record()``) with :func:`write_summary`,
-   ``report.md`` and its figures into ``out``, and returns :class:`Result` (a subclass only to add
-   attributes of its own).
+   writes its tables and figures into ``out``, and ends with ``return finish(result, summary,
+   report)``, which writes ``summary.json`` (``"config": config.record()``) and ``run.json``
+   (:func:`write_summary`) and ``report.md``; the :class:`Result` (a subclass only to add
+   attributes of its own) holds the run's wall time, ``clock()``.
 3. ``headline_rows(summary)``: the rows ``(quantity, the thesis's number, ours)`` of the combined
    report, beside the study (``studies.reproduce`` reads them from there).
 4. ``STUDY = StudyDefinition(Config, run, headline_rows, description="...")``,
@@ -103,6 +104,7 @@ from studies._common.study import (
     Result,
     StudyDefinition,
     build_parser,
+    finish,
     run_command_line,
     start,
 )
@@ -129,6 +131,7 @@ __all__ = [
     "data_setting",
     "digest",
     "file_digest",
+    "finish",
     "first",
     "fmt",
     "fps_setting",

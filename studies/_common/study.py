@@ -1,4 +1,7 @@
-"""One result type for every study, and the definition a study's entry points are generated from."""
+"""One result type for every study, the start and finish of its ``run``, and its definition.
+
+The definition is what a study's entry points (``main``, ``reproduce``) are generated from.
+"""
 
 from __future__ import annotations
 
@@ -8,12 +11,13 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import pandas as pd
 
 from studies._common.cli import Commands, Mode, add_arguments, from_arguments
 from studies._common.config import StudyConfig, check_settings, settings
+from studies._common.output import write_summary
 
 #: a headline row of the combined report: (quantity, the thesis's number, ours)
 HeadlineRow = tuple[str, str, str]
@@ -64,6 +68,41 @@ def start(config_class: type[StudyConfig], config: StudyConfig | None) -> tuple[
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     return config, out, clock
+
+
+#: a study's result type (:class:`Result` or a subclass of it)
+ResultT = TypeVar("ResultT", bound=Result)
+
+
+def finish(result: ResultT, summary: dict[str, Any], report: str, shown: Sequence[str] = ()) -> ResultT:
+    """The end of every ``run``: ``summary.json``, ``run.json`` and ``report.md``, and the last line.
+
+    Parameters
+    ----------
+    result : Result
+        What the run produced; its ``summary`` becomes ``summary``, its ``seconds`` (the run's
+        wall time, set before) go into the last line.
+    summary : dict
+        The run's summary, written with :func:`write_summary` into ``result.out``.
+    report : str
+        The text of ``report.md``.
+    shown : sequence of str, default ()
+        Texts (tables, say) printed on stdout when ``result.config.verbose``.
+
+    Returns
+    -------
+    Result
+        ``result``, after its last line ``[<study>] done in <seconds> s; files in <out>``
+        (:meth:`StudyConfig.log`).
+    """
+    write_summary(result.out, summary)
+    (Path(result.out) / "report.md").write_text(report)
+    result.summary = summary
+    if result.config.verbose:
+        for text in shown:
+            print(text)
+    result.config.log(f"done in {result.seconds:.1f} s; files in {result.out}")
+    return result
 
 
 @dataclass(frozen=True)
@@ -195,4 +234,4 @@ def run_command_line(definition: StudyDefinition, argv: Sequence[str] | None = N
     return 0
 
 
-__all__ = ["Clock", "HeadlineRow", "Result", "StudyDefinition", "build_parser", "run_command_line", "start"]
+__all__ = ["Clock", "HeadlineRow", "Result", "StudyDefinition", "build_parser", "finish", "run_command_line", "start"]

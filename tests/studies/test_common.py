@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
 
@@ -14,6 +15,7 @@ from studies._common import (
     StudyConfig,
     StudyDefinition,
     at_most,
+    finish,
     first,
     non_negative_ints,
     optional,
@@ -52,7 +54,7 @@ class KeepsQuick(DemoConfig):
 def run_demo(config: DemoConfig | None = None) -> Result:
     config, out, clock = start(DemoConfig, config)
     summary = {"config": config.record(), "total": config.episodes * len(config.sizes)}
-    return Result(config, out, summary=summary, seconds=clock())
+    return finish(Result(config, out, seconds=clock()), summary, f"# Demo\n\n{summary['total']} episodes\n")
 
 
 def rows(summary):
@@ -161,6 +163,21 @@ def test_reproduce_runs_into_the_study_directory(tmp_path):
     assert reduced.config.episodes == 7 and not reduced.config.quick
     quick = StudyDefinition(DemoConfig, run_demo, rows, description="").reproduce(tmp_path, True, 1, False)
     assert quick.config.episodes == 25
+
+
+def test_finish_writes_the_summary_the_run_facts_and_the_report_and_says_where(tmp_path, capsys):
+    config, out, _ = start(DemoConfig, DemoConfig(out=tmp_path / "demo", quick=True))
+    result = Result(config, out, seconds=1.5)
+    summary = {"config": config.record(), "total": 50, "seconds": 1.5}
+    assert finish(result, summary, "# Demo\n", shown=["a table"]) is result and result.summary is summary
+    assert json.loads((out / "summary.json").read_text())["total"] == 50
+    assert "seconds" not in json.loads((out / "summary.json").read_text())
+    assert json.loads((out / "run.json").read_text())["seconds"] == 1.5
+    assert (out / "report.md").read_text() == "# Demo\n"
+    printed = capsys.readouterr()
+    assert printed.out == "a table\n" and f"[demo] done in 1.5 s; files in {out}" in printed.err
+    finish(Result(replace(config, verbose=False), out), summary, "", shown=["a table"])
+    assert capsys.readouterr().out == ""
 
 
 def test_repeated_names_between_the_config_and_a_mode_are_refused():
