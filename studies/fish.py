@@ -65,6 +65,7 @@ from studies._common import (
     Result,
     StudyConfig,
     StudyDefinition,
+    finish,
     integer_at_least,
     items_of,
     json_ready,
@@ -74,7 +75,6 @@ from studies._common import (
     positive_numbers,
     setting,
     start,
-    write_summary,
 )
 
 #: zone-radius grids searched by default (body lengths). Zebrafish shoal at nearest-neighbour
@@ -615,15 +615,12 @@ def run(config: FishConfig | None = None) -> FishResult:
     result.seconds = clock()
     summary["seconds"] = round(result.seconds, 2)
     summary["timings_s"] = progress.timings
-    result.summary = json_ready(summary)
-    write_summary(out, result.summary)
-    (out / "report.md").write_text(report(result.summary, figures))
+    summary = json_ready(summary)
     progress.say(f"held-out directional error: model {model_mean:.4f} ± {model_se:.4f}, inertia only "
                  f"{base_mean:.4f} ± {base_se:.4f} (mean ± SE over {config.n_blocks} blocks; model better "
                  f"in {summary['blocks_model_better']} of them)")
     progress.say(f"radii (BL): {radii}; arena: {arena.shape} {arena.params}")
-    progress.say(f"wrote {out}/summary.json in {result.seconds:.1f} s")
-    return result
+    return finish(result, summary, report(summary, figures))
 
 
 def report(summary: dict[str, Any], figures: dict[str, Path]) -> str:

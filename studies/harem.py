@@ -76,6 +76,7 @@ from studies._common import (
     StudyConfig,
     StudyDefinition,
     data_setting,
+    finish,
     fmt,
     fps_setting,
     json_ready,
@@ -86,7 +87,6 @@ from studies._common import (
     read_data_csv,
     setting,
     start,
-    write_summary,
 )
 
 #: the thesis's numbers (sections 4.4 and 4.5); Tables 4.1 and 4.2 are images in the thesis,
@@ -930,21 +930,17 @@ def run(config: HaremConfig | None = None, *, data: TrajectorySet | None = None)
             figures["recovery"] = _save(recovery_figure(recovery, colours), out / "recovery.png")
             summary.update(_recovery_summary(recovery, library == truth.library))
 
-    with progress.step("write tables, summary.json and report.md"):
+    with progress.step("write tables"):
         for name, table in tables.items():
             table.to_csv(out / f"{name}.csv", index=False)
-        summary["seconds"] = round(clock(), 2)
-        summary["timings_s"] = dict(progress.timings)
-        summary["notes"] = NOTES
-        summary["config"] = config.record()
-        summary["thesis"] = THESIS
-        summary = json_ready(summary)
-        write_summary(out, summary)
-        (out / "report.md").write_text(report(summary, tables, figures))
-    result.summary = summary
     result.seconds = clock()
-    progress.say(f"done in {result.seconds:.1f} s; results in {out}")
-    return result
+    summary["seconds"] = round(result.seconds, 2)
+    summary["timings_s"] = dict(progress.timings)
+    summary["notes"] = NOTES
+    summary["config"] = config.record()
+    summary["thesis"] = THESIS
+    summary = json_ready(summary)
+    return finish(result, summary, report(summary, tables, figures))
 
 
 def _summary(config: HaremConfig, data: TrajectorySet, description: str, library: ForceLibrary,

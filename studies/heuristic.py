@@ -54,6 +54,7 @@ from studies._common import (
     StudyConfig,
     StudyDefinition,
     at_most,
+    finish,
     non_negative_int,
     positive_int,
     positive_ints,
@@ -62,7 +63,6 @@ from studies._common import (
     setting,
     start,
     write_json_atomically,
-    write_summary,
 )
 
 #: the flock sizes of the thesis's generalisation experiments (section 3.4.1)
@@ -272,12 +272,9 @@ def run(config: HeuristicConfig | None = None) -> Result:
         "seconds": seconds,
         "episode_seconds": {str(n): cells[n]["seconds"] for n in cells},
     }
-    write_summary(out, summary)
-    (out / "report.md").write_text(_markdown(table, figure_path.name, config))
-    if config.verbose:
-        print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
-    config.log(f"done in {seconds:.1f} s; files in {out}")
-    return Result(config, out, {"success": table}, {"success": figure_path}, summary, seconds)
+    return finish(Result(config, out, {"success": table}, {"success": figure_path}, seconds=seconds), summary,
+                  _markdown(table, figure_path.name, config),
+                  shown=[table.to_string(index=False, float_format=lambda v: f"{v:.3f}")])
 
 
 def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:

@@ -85,6 +85,7 @@ from studies._common import (
     at_most,
     data_setting,
     file_digest,
+    finish,
     fps_setting,
     non_negative_int,
     non_negative_ints,
@@ -94,7 +95,6 @@ from studies._common import (
     setting,
     start,
     write_json_atomically,
-    write_summary,
 )
 
 #: the radii in the order of the tables
@@ -564,7 +564,6 @@ def run(config: NonlinearConfig | None = None) -> Result:
         },
         "seconds": seconds,
     }
-    write_summary(out, summary)
     result = Result(
         config,
         out,
@@ -579,12 +578,8 @@ def run(config: NonlinearConfig | None = None) -> Result:
         summary,
         seconds,
     )
-    (out / "report.md").write_text(_markdown(result, description))
-    if config.verbose:
-        print(radii_table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
-        print(matching_table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
-    config.log(f"done in {seconds:.1f} s; files in {out}")
-    return result
+    shown = [t.to_string(index=False, float_format=lambda v: f"{v:.4f}") for t in (radii_table, matching_table)]
+    return finish(result, summary, _markdown(result, description), shown=shown)
 
 
 def _radius_errors(

@@ -93,6 +93,7 @@ from studies._common import (
     StudyConfig,
     StudyDefinition,
     digest,
+    finish,
     integer_at_least,
     json_ready,
     markdown_table,
@@ -106,7 +107,6 @@ from studies._common import (
     setting,
     start,
     write_json_atomically,
-    write_summary,
 )
 
 #: bump when a cell's computation changes (invalidates the cache)
@@ -974,16 +974,14 @@ def run(config: SheepRecoveryConfig | None = None) -> Result:
         },
     }
     with progress.step("report"):
-        (out / "report.md").write_text(_markdown(config, cells, estimates, activity, convergence, summary,
-                                                 figures["recovery"].name, figures["relative_error"].name))
+        report = _markdown(config, cells, estimates, activity, convergence, summary,
+                           figures["recovery"].name, figures["relative_error"].name)
     summary["seconds"] = seconds = clock()
-    write_summary(out, summary)
     for fit in FITS:
         at = headline[fit]["at_reference"]
         text = ", ".join(f"{s} {v['mean']:.3f} ({100 * v['relative_error']:+.1f} %)" for s, v in at.items())
         config.log(f"N={n_ref}, e={default_e:g}, {fit}: {text}")
-    config.log(f"done in {seconds:.1f} s; files in {out}")
-    return Result(config, out, tables, figures, summary, seconds)
+    return finish(Result(config, out, tables, figures, seconds=seconds), summary, report)
 
 
 def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:

@@ -63,6 +63,7 @@ from studies._common import (
     Result,
     StudyConfig,
     StudyDefinition,
+    finish,
     first,
     non_negative_ints,
     positive_number,
@@ -71,7 +72,6 @@ from studies._common import (
     setting,
     start,
     write_json_atomically,
-    write_summary,
 )
 
 #: the harem's terms, in library order
@@ -629,14 +629,9 @@ def run(config: TimeVaryingConfig | None = None) -> Result:
         "seconds": seconds,
         "fit_seconds": {str(s): c["seconds"] for s, c in cells.items()},
     }
-    write_summary(out, summary)
-    (out / "report.md").write_text(_markdown(table, figure_path.name, config))
-    if config.verbose:
-        print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
-    config.log(f"done in {seconds:.1f} s; files in {out}")
-    return Result(
-        config, out, {"detections": table, "paths": paths}, {"paths": figure_path}, summary, seconds
-    )
+    result = Result(config, out, {"detections": table, "paths": paths}, {"paths": figure_path}, seconds=seconds)
+    return finish(result, summary, _markdown(table, figure_path.name, config),
+                  shown=[table.to_string(index=False, float_format=lambda v: f"{v:.3f}")])
 
 
 def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:

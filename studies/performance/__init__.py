@@ -64,6 +64,7 @@ from studies._common import (
     StudyDefinition,
     at_most,
     digest,
+    finish,
     first,
     fmt,
     integer_at_least,
@@ -76,7 +77,6 @@ from studies._common import (
     setting,
     start,
     write_json_atomically,
-    write_summary,
 )
 from studies.performance.benchmarks import (
     BC_MAX_STEPS,
@@ -674,14 +674,12 @@ def run(config: PerformanceConfig | None = None) -> PerformanceResult:
     if "sim" in views:
         figures["sim"] = out / "sim_throughput.png"
         sim_figure(views["sim"]).savefig(figures["sim"], dpi=110)
-    (out / "report.md").write_text(_markdown(summary, figures))
+    report = _markdown(summary, figures)
     summary["timings"] = dict(progress.timings)
     summary["seconds"] = seconds = clock()
-    write_summary(out, summary)
     for row in targets:
         config.log(f"{row['name']}: {_target_line(row)}" + ("" if row["at_target_size"] else " at a smaller size"))
-    config.log(f"done in {seconds:.1f} s; files in {out}")
-    return PerformanceResult(config, out, figures=figures, summary=summary, seconds=seconds, cells=cells)
+    return finish(PerformanceResult(config, out, figures=figures, seconds=seconds, cells=cells), summary, report)
 
 
 def _target_line(row: dict[str, Any]) -> str:
