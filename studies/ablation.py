@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -65,7 +66,6 @@ from studies._common import (
     file_digest,
     fmt,
     fps_setting,
-    json_ready,
     non_negative_int,
     optional,
     positive_int,
@@ -73,11 +73,12 @@ from studies._common import (
     records,
     setting,
     start,
-    write_summary,
 )
 from studies.model_selection import (
+    cache_settings,
     harem_model,
     harem_setup,
+    run_parts,
     save_figure,
     sheep_model,
     sheep_setup,
@@ -170,12 +171,9 @@ class Config(StudyConfig):
         return N_BOOT_COEFFICIENTS[self.quick]
 
     def cache_settings(self, part: str) -> dict[str, Any]:
-        """What the cached steps of ``part`` depend on (the data file's content too)."""
-        settings = {k: v for k, v in self.record().items() if k not in ("out", "n_jobs", "cache", "verbose")}
-        if self.data is not None:
-            settings["data_sha1"] = file_digest(self.data)
-        settings.update(part=part, n_boot=self.boot, n_boot_coefficients=self.boot_coefficients)
-        return settings
+        """What the cached steps of ``part`` depend on (:func:`studies.model_selection.cache_settings`),
+        with the resamples run."""
+        return cache_settings(self, part=part, n_boot=self.boot, n_boot_coefficients=self.boot_coefficients)
 
 
 # -- figures ------------------------------------------------------------------------------------
@@ -382,9 +380,7 @@ def run(config: Config | None = None) -> Result:
         Tables ``harem_ablation``, ``harem_ablation_folds``, ``harem_coefficients`` and their
         ``sheep_`` counterparts (of the parts run), and their figures.
     """
-    config, out, clock = start(Config, config)
-    progress = Progress(NAME, config.verbose)
-    result = Result(config=config, out=out)
+    config, _, clock = start(Config, config)
     summary: dict[str, Any] = {
         "study": NAME,
         "config": config.record(),
@@ -397,22 +393,8 @@ def run(config: Config | None = None) -> Result:
         "thesis": THESIS,
     }
     user = read_data_csv(config.data, config.fps) if config.data is not None else None
-    cache_dir = out / "cache" if config.cache else None
-    for part, runs, study in (("harem", config.harem, _harem_part), ("sheep", config.sheep, _sheep_part)):
-        if runs:
-            summary[part] = study(config, user, Cache(cache_dir, config.cache_settings(part)), progress, result)
-    for name, table in result.tables.items():
-        table.to_csv(out / f"{name}.csv", index=False)
-    result.seconds = clock()
-    summary["timings_s"] = progress.timings
-    summary["seconds"] = round(result.seconds, 2)
-    summary["files"] = sorted([f"{n}.csv" for n in result.tables] + [p.name for p in result.figures.values()])
-    summary["files"].append("report.md")
-    write_summary(out, summary)
-    (out / "report.md").write_text(report(json_ready(summary)))
-    result.summary = summary
-    progress.say(f"done in {result.seconds:.1f} s; wrote {out}")
-    return result
+    parts = {"harem": partial(_harem_part, config, user), "sheep": partial(_sheep_part, config, user)}
+    return run_parts(config, clock, summary, parts, report)
 
 
 def _ablation_lines(part: dict[str, Any]) -> list[str]:
