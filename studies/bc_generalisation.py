@@ -62,11 +62,11 @@ from studies._common import (
     StudyConfig,
     StudyDefinition,
     digest,
+    finish,
     fmt,
     json_ready,
     markdown_table,
     non_negative_int,
-    nonzero_int,
     optional,
     positive_int,
     positive_ints,
@@ -74,9 +74,9 @@ from studies._common import (
     sequence_of,
     setting,
     start,
-    write_summary,
 )
 from studies._common.cells import cached_cell
+from studies.bc_learning_curve import dog_setting, with_dagger
 
 #: the thesis's statements (sections 3.4.1-3.4.2) beside which the numbers are reported
 THESIS = {
@@ -97,9 +97,6 @@ THESIS = {
 KINDS = ("bc-thesis", "bc-relative", "dagger-thesis", "dagger-relative")
 #: bump when a cell's computation changes
 CELL_VERSION = 3
-
-#: a cloned dog's defaults (the thesis's network, time limit, demonstrations and DAgger rounds)
-_DOG = CloningRecipe()
 
 
 @dataclass(frozen=True)
@@ -145,25 +142,21 @@ class GeneralisationConfig(StudyConfig):
                                           help="flock sizes of the tests (Fig. 3.4)")
     kinds: tuple[str, ...] = setting(KINDS, choices=KINDS,
                                      help="policy kinds: plain cloning (bc) or DAgger, with either encoding")
-    n_demos: int = setting(_DOG.n_demos, quick=2, check=positive_int, help="demonstration episodes of every policy")
+    n_demos: int = setting(CloningRecipe.n_demos, quick=2, check=positive_int,
+                           help="demonstration episodes of every policy")
     seed: int = setting(0, check=non_negative_int,
                         help="training seed (demonstrations, DAgger episodes, network initialisation)")
-    eval_episodes: int = setting(125, quick=4, check=positive_int,
-                                 help="evaluation episodes per flock size, the same for every policy and the heuristic")
-    eval_seed: int = setting(1000, check=non_negative_int,
-                             help="seed of the evaluation episodes; not the training seed")
-    max_steps: int = setting(_DOG.max_steps, quick=40, metavar="STEPS", check=positive_int,
-                             help="time limit of every episode (demonstrations, DAgger, evaluation)")
+    eval_episodes: int = dog_setting(
+        "eval_episodes", help="evaluation episodes per flock size, the same for every policy and the heuristic")
+    eval_seed: int = dog_setting("eval_seed", help="seed of the evaluation episodes; not the training seed")
+    max_steps: int = dog_setting("max_steps")
     epochs: int | None = setting(None, quick=1, check=optional(positive_int),
                                  help="epochs of plain cloning (default: dogsim.bc.default_epochs of each encoding, "
                                       "80 thesis, 20 relative)")
-    hidden_layer_sizes: tuple[int, ...] = setting(_DOG.hidden_layer_sizes, quick=(16,), metavar="UNITS",
-                                                  check=positive_ints, help="hidden layers of the network")
+    hidden_layer_sizes: tuple[int, ...] = dog_setting("hidden_layer_sizes")
     dagger_rounds: int = setting(4, quick=1, check=positive_int, help="DAgger rounds")
-    dagger_episodes: int = setting(_DOG.dagger_episodes, quick=2, check=positive_int,
-                                   help="learner episodes per DAgger round")
-    dagger_epochs: int = setting(_DOG.dagger_epochs, quick=1, check=positive_int,
-                                 help="training epochs after each DAgger round")
+    dagger_episodes: int = dog_setting("dagger_episodes", quick=2)
+    dagger_epochs: int = dog_setting("dagger_epochs")
     limit_sizes: tuple[int, ...] = setting(
         (3, 10, 25, 50, 85), quick=(3, 6), nargs="*", metavar="N", check=sequence_of(positive_int, empty=True),
         help="N_train of the limiting conditions (Figs. 3.5, 3.6); none to skip them",
@@ -174,8 +167,7 @@ class GeneralisationConfig(StudyConfig):
     )
     limit_encoding: str = setting("thesis", choices=tuple(ENCODINGS),
                                   help="encoding of the limiting conditions' DAgger policies")
-    n_jobs: int = setting(2, check=nonzero_int,
-                          help="joblib workers (one BLAS thread each); the numbers do not depend on them")
+    n_jobs: int = dog_setting("n_jobs")
 
     def check(self) -> None:
         """The rules between settings: test sizes for the limiting conditions, a separate evaluation seed."""
@@ -194,8 +186,7 @@ class GeneralisationConfig(StudyConfig):
         )
         if dagger_sheep is None:
             return recipe
-        return CloningRecipe(**{**asdict(recipe), "dagger_rounds": self.dagger_rounds, "dagger_sheep": dagger_sheep,
-                                "dagger_episodes": self.dagger_episodes, "dagger_epochs": self.dagger_epochs})
+        return with_dagger(recipe, self, dagger_sheep)
 
     def evaluation(self) -> dict[str, int]:
         """The evaluation of every policy and the heuristic, per flock size: episodes, seed, time limit."""
@@ -524,12 +515,9 @@ def run(config: GeneralisationConfig | None = None) -> Result:
         "seconds": seconds,
         "cell_cpu_seconds": float(sum(r["cpu_seconds"] for r in (*records, *evaluated))),
     }
-    write_summary(out, summary)
-    (out / "report.md").write_text(_markdown(config, roles, table, comparison, targets, heuristic))
-    if config.verbose:
-        print(comparison.to_string(float_format=lambda v: f"{v:.3f}"))
-    config.log(f"done in {seconds:.1f} s; files in {out}")
-    return Result(config, out, {"evaluations": table, "comparison": comparison}, figures, summary, seconds)
+    return finish(Result(config, out, {"evaluations": table, "comparison": comparison}, figures, seconds=seconds),
+                  summary, _markdown(config, roles, table, comparison, targets, heuristic),
+                  shown=[comparison.to_string(float_format=lambda v: f"{v:.3f}")])
 
 
 def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:

@@ -50,7 +50,7 @@ import json
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -68,6 +68,7 @@ from studies._common import (
     StudyConfig,
     StudyDefinition,
     digest,
+    finish,
     fmt,
     items_of,
     json_ready,
@@ -82,7 +83,6 @@ from studies._common import (
     sequence_of,
     setting,
     start,
-    write_summary,
 )
 from studies._common.cells import cached_cell
 
@@ -101,6 +101,42 @@ CELL_VERSION = 3  # cells of both schedules share it: a recipe holds its epochs
 
 #: a cloned dog's defaults (the thesis's network, time limit, demonstrations and DAgger rounds)
 _DOG = CloningRecipe()
+
+#: the settings of a cloned dog and of its evaluation that both behavioural-cloning studies take
+#: (:func:`dog_setting`): the thesis's network, time limit, DAgger rounds and evaluation episodes
+_DOG_SETTINGS: dict[str, dict[str, Any]] = {
+    "hidden_layer_sizes": dict(default=_DOG.hidden_layer_sizes, quick=(16,), metavar="UNITS", check=positive_ints,
+                               help="hidden layers of the network"),
+    "eval_episodes": dict(default=125, quick=4, check=positive_int,
+                          help="evaluation episodes, the same for every policy and the heuristic"),
+    "eval_seed": dict(default=1000, check=non_negative_int,
+                      help="seed of the evaluation episodes; not one of the training seeds"),
+    "max_steps": dict(default=_DOG.max_steps, quick=40, metavar="STEPS", check=positive_int,
+                      help="time limit of every episode (demonstrations, DAgger, evaluation)"),
+    "dagger_episodes": dict(default=_DOG.dagger_episodes, quick=3, check=positive_int,
+                            help="learner episodes per DAgger round"),
+    "dagger_epochs": dict(default=_DOG.dagger_epochs, quick=1, check=positive_int,
+                          help="training epochs after each DAgger round"),
+    "n_jobs": dict(default=2, check=nonzero_int,
+                   help="joblib workers (one BLAS thread each); the numbers do not depend on them"),
+}
+
+
+def dog_setting(name: str, **changes: Any) -> Any:
+    """The Config field ``name`` of a cloned dog's settings, as both behavioural-cloning studies take it.
+
+    Its default (from :class:`dogsim.bc.CloningRecipe`), quick value, checker and help are
+    written once, here; ``changes`` (keywords of :func:`~studies._common.setting`) replace some
+    of them for one study. :mod:`studies.bc_generalisation` imports it from here.
+    """
+    return setting(**{**_DOG_SETTINGS[name], **changes})
+
+
+def with_dagger(recipe: CloningRecipe, config: Any, dagger_sheep: int) -> CloningRecipe:
+    """``recipe`` continued by DAgger with ``dagger_sheep`` sheep and ``config``'s DAgger rounds,
+    episodes and epochs (``dagger_rounds``, ``dagger_episodes``, ``dagger_epochs``)."""
+    return replace(recipe, dagger_rounds=config.dagger_rounds, dagger_sheep=dagger_sheep,
+                   dagger_episodes=config.dagger_episodes, dagger_epochs=config.dagger_epochs)
 
 
 @dataclass(frozen=True)
@@ -159,29 +195,22 @@ class LearningCurveConfig(StudyConfig):
     reference_demos: int = setting(40, quick=4, metavar="T", check=positive_int,
                                    help="below this many demonstrations the equal_updates schedule trains "
                                         "ceil(E * reference_demos / t) epochs")
-    hidden_layer_sizes: tuple[int, ...] = setting(_DOG.hidden_layer_sizes, quick=(16,), metavar="UNITS",
-                                                  check=positive_ints, help="hidden layers of the network")
-    eval_episodes: int = setting(125, quick=4, check=positive_int,
-                                 help="evaluation episodes, the same for every policy and the heuristic")
-    eval_seed: int = setting(1000, check=non_negative_int,
-                             help="seed of the evaluation episodes; not one of the training seeds")
-    max_steps: int = setting(_DOG.max_steps, quick=40, metavar="STEPS", check=positive_int,
-                             help="time limit of every episode (demonstrations, DAgger, evaluation)")
+    hidden_layer_sizes: tuple[int, ...] = dog_setting("hidden_layer_sizes")
+    eval_episodes: int = dog_setting("eval_episodes")
+    eval_seed: int = dog_setting("eval_seed")
+    max_steps: int = dog_setting("max_steps")
     dagger_demos: int = setting(125, quick=4, metavar="T", check=positive_int,
                                 help="DAgger continues from the plain policies trained on this many demonstrations")
     dagger_rounds: int = setting(4, quick=1, check=non_negative_int, help="DAgger rounds (0: no DAgger)")
-    dagger_episodes: int = setting(_DOG.dagger_episodes, quick=3, check=positive_int,
-                                   help="learner episodes per DAgger round")
-    dagger_epochs: int = setting(_DOG.dagger_epochs, quick=1, check=positive_int,
-                                 help="training epochs after each DAgger round")
+    dagger_episodes: int = dog_setting("dagger_episodes")
+    dagger_epochs: int = dog_setting("dagger_epochs")
     stopped_seeds: tuple[int, ...] = setting(
         (0,), nargs="*", metavar="SEED", check=sequence_of(non_negative_int, empty=True),
         help="seeds whose policies on dagger_demos demonstrations are also trained without the expert's stopped states",
     )
     phase_demos: tuple[int, ...] = setting((20, 80, 125), quick=(4,), metavar="T", check=positive_ints,
                                            help="Fig. 3.3's demonstration counts (first seed), among demos")
-    n_jobs: int = setting(2, check=nonzero_int,
-                          help="joblib workers (one BLAS thread each); the numbers do not depend on them")
+    n_jobs: int = dog_setting("n_jobs")
 
     def check(self) -> None:
         """The rules between settings: a separate evaluation seed; DAgger and phases among the demos."""
@@ -272,11 +301,8 @@ def recipes(config: LearningCurveConfig) -> tuple[list[CloningRecipe], list[Clon
             t = config.dagger_demos
             plain.append(CloningRecipe(**common, n_demos=t, seed=seed, stopped="skip",
                                        epochs=config.epochs_for(t, encoding)))
-    daggers = [
-        CloningRecipe(**{**asdict(base), "dagger_rounds": config.dagger_rounds, "dagger_sheep": config.n_sheep,
-                         "dagger_episodes": config.dagger_episodes, "dagger_epochs": config.dagger_epochs})
-        for base in plain if config.dagger_rounds and base.n_demos == config.dagger_demos
-    ]
+    daggers = [with_dagger(base, config, config.n_sheep)
+               for base in plain if config.dagger_rounds and base.n_demos == config.dagger_demos]
     return plain, daggers
 
 
@@ -613,13 +639,11 @@ def run(config: LearningCurveConfig | None = None) -> Result:
         "seconds": seconds,
         "cell_cpu_seconds": float(sum(c["cpu_seconds"] for c in trained)),
     }
-    write_summary(out, summary)
-    (out / "report.md").write_text(_markdown(summary, curve, stopped))
-    if config.verbose:
-        print(curve.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     slopes = {f"{e} {k}": f["slope"] for e, by in fits.items() for k, f in by.items()}
-    config.log(f"log-log slopes of plain BC: {slopes}; done in {seconds:.1f} s; files in {out}")
-    return Result(config, out, {"cells": cells, "curve": curve, "stopped": stopped}, figures, summary, seconds)
+    config.log(f"log-log slopes of plain BC: {slopes}")
+    return finish(Result(config, out, {"cells": cells, "curve": curve, "stopped": stopped}, figures, seconds=seconds),
+                  summary, _markdown(summary, curve, stopped),
+                  shown=[curve.to_string(index=False, float_format=lambda v: f"{v:.4f}")])
 
 
 def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
@@ -661,6 +685,7 @@ __all__ = [
     "LearningCurveResult",
     "cells_table",
     "curve_table",
+    "dog_setting",
     "headline_rows",
     "learning_curve_figure",
     "loglog_slope",
@@ -670,6 +695,7 @@ __all__ = [
     "reproduce",
     "run",
     "stopped_table",
+    "with_dagger",
 ]
 
 if __name__ == "__main__":  # pragma: no cover
