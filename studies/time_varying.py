@@ -75,14 +75,7 @@ from studies._common import (
 )
 
 #: the harem's terms, in library order
-TERMS = (
-    "inertia",
-    "herder_repulsion",
-    "repulsion",
-    "attraction",
-    "synchronisation",
-    "centre_attraction",
-)
+TERMS = harem_library().names
 
 
 # ----------------------------------------------------------------------------------------------
