@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -24,15 +25,21 @@ def test_the_resamples_follow_the_mode_unless_given_and_the_record_keeps_them_un
     assert study.STUDY.headline_rows is headline_rows and study.STUDY.name == "ablation"
 
 
+def run_on_csv(data, csv: Path, skipped: str) -> tuple[dict, Path]:
+    """The study run from the command line on ``data`` written to ``csv``, without the part ``skipped``,
+    with few resamples: its summary and its directory."""
+    data.to_csv(csv)
+    out = csv.parent / "out"
+    argv = ["--data", str(csv), f"--no-{skipped}", "--n-boot", "20", "--n-boot-coefficients", "4", "--out", str(out),
+            "--quiet"]
+    assert main(argv) == 0
+    return json.loads((out / "summary.json").read_text()), out
+
+
 def test_the_harem_part_runs_on_a_users_csv(tmp_path):
     data, _ = synthetic_harem(n_instances=3, n_mares=3, seed=1, durations=[5.0, 5.0, 6.0])
     csv = tmp_path / "herd.csv"
-    data.to_csv(csv)
-    out = tmp_path / "out"
-    argv = ["--data", str(csv), "--no-sheep", "--n-boot", "20", "--n-boot-coefficients", "4", "--out", str(out),
-            "--quiet"]
-    assert main(argv) == 0
-    summary = json.loads((out / "summary.json").read_text())
+    summary, out = run_on_csv(data, csv, "sheep")
     assert summary["config"]["data"] == str(csv) and "sheep" not in summary
     harem = summary["harem"]
     assert harem["data"].startswith("herd.csv (SHA-1 ") and harem["data"].endswith(": 3 instances")
@@ -48,13 +55,7 @@ def test_the_harem_part_runs_on_a_users_csv(tmp_path):
 def test_the_sheep_part_runs_on_a_users_csv(tmp_path):
     datasets = pytest.importorskip("dogsim.datasets")
     data = datasets.herding_trajectories(n_sheep=6, n_episodes=3, max_steps=60, seed=2)
-    csv = tmp_path / "sheep.csv"
-    data.to_csv(csv)
-    out = tmp_path / "out"
-    argv = ["--data", str(csv), "--no-harem", "--n-boot", "20", "--n-boot-coefficients", "4", "--out", str(out),
-            "--quiet"]
-    assert main(argv) == 0
-    sheep = json.loads((out / "summary.json").read_text())["sheep"]
+    sheep = run_on_csv(data, tmp_path / "sheep.csv", "harem")[0]["sheep"]
     assert {r["term"] for r in sheep["ablation"]} == {"centre_attraction", "repulsion", "dog_repulsion"}
     assert sheep["strombom_truth_relative_to_inertia"] is None  # Strömbom's weights belong to the built-in data
     assert all("true" not in r for r in sheep["coefficients"])
