@@ -12,9 +12,11 @@ table.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import astuple, dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -100,9 +102,20 @@ class ReadNote:
 def reading_table(notes: Iterable[ReadNote]) -> pd.DataFrame:
     """The notes as a tidy table, one row per note (columns :data:`READING_COLUMNS`)."""
     rows = [astuple(note) for note in dict.fromkeys(notes)]
+    if not rows:  # complete data, the common case: a copy of one empty table
+        return _empty_table().copy()
+    return _table(rows)
+
+
+def _table(rows: list[tuple[Any, ...]]) -> pd.DataFrame:
     table = pd.DataFrame(rows, columns=list(READING_COLUMNS))
     counts = ["rows", "frames", "first_frame", "last_frame", "longest_run"]
     return table.astype({c: np.int64 for c in counts})
+
+
+@functools.cache
+def _empty_table() -> pd.DataFrame:
+    return _table([])
 
 
 def _longest_run(frames: np.ndarray) -> int:

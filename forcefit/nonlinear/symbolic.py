@@ -24,6 +24,7 @@ two agents meet.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -569,19 +570,30 @@ def _row(values: FloatArray) -> ca.DM:
     return ca.DM(np.asarray(values, dtype=float)[None])
 
 
-class _RowNeighbours(_KnownNeighbours):
-    def __init__(self, constants: RowConstants) -> None:
-        arrays = constants.pairs()
-        super().__init__(
-            PairVector(ca.DM(arrays["ox"]), ca.DM(arrays["oy"])),
-            ca.DM(arrays["d"]),
-            PairVector(ca.DM(arrays["ux"]), ca.DM(arrays["uy"])),
-        )
-        self._velocity = PairVector(ca.DM(arrays["vx"]), ca.DM(arrays["vy"]))
+class _RowNeighbours(Neighbours):
+    """The rows' neighbours: constant (n_neighbours, M) matrices, converted when a formula asks."""
 
-    @property
+    def __init__(self, constants: RowConstants) -> None:
+        self._arrays = constants.pairs()
+
+    def _pair(self, x: str, y: str) -> PairVector:
+        return PairVector(ca.DM(self._arrays[x]), ca.DM(self._arrays[y]))
+
+    @functools.cached_property
+    def offset(self) -> PairVector:
+        return self._pair("ox", "oy")
+
+    @functools.cached_property
+    def distance(self) -> Any:
+        return ca.DM(self._arrays["d"])
+
+    @functools.cached_property
+    def unit(self) -> PairVector:
+        return self._pair("ux", "uy")
+
+    @functools.cached_property
     def previous_velocity(self) -> PairVector:
-        return self._velocity
+        return self._pair("vx", "vy")
 
     def sum(self, values: Any) -> Any:
         if isinstance(values, PairVector):
