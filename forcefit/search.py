@@ -38,7 +38,6 @@ term (inertia) and the target are defined; a candidate uses the rows where all i
 
 from __future__ import annotations
 
-import copy
 import itertools
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -96,9 +95,16 @@ def _apply(library: ForceLibrary, params: Mapping[str, Any]) -> ForceLibrary:
 
 
 def _renamed(term: ForceTerm, name: str) -> ForceTerm:
-    twin = copy.deepcopy(term)
-    twin.set_params(name=name)
-    return twin
+    return _copied(term).set_params(name=name)
+
+
+def _copied(term: ForceTerm) -> ForceTerm:
+    """A new term with the same parameters (scikit-learn's clone of an estimator)."""
+    return type(term)(**term.get_params())
+
+
+def _copy_library(library: ForceLibrary) -> ForceLibrary:
+    return ForceLibrary([_copied(t) for t in library])
 
 
 @dataclass
@@ -298,6 +304,19 @@ def _param_grid(param_grid: Any) -> list[dict[str, Any]]:
     return points
 
 
+def _plain_least_squares(regressor: NonNegativeLinearModel) -> bool:
+    """Whether the regressor's objective is the plain residual sum of squares (no penalty
+    scaled by the rows, no intercept), which a block's compressed factor gives exactly."""
+    return type(regressor) is NonNegativeLeastSquares and not regressor.fit_intercept
+
+
+def _compressed(X: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(R[:, :-1], R[:, -1])`` for the triangular factor R of ``[X y]``: the same residual
+    sum of squares as ``(X, y)`` for every coefficient vector, on K + 1 rows."""
+    R = np.linalg.qr(np.column_stack([X, y]), mode="r")
+    return np.ascontiguousarray(R[:, :-1]), np.ascontiguousarray(R[:, -1])
+
+
 class RadiusSearch:
     """Choose a library's parameters (zone radii) by leave-one-block-out directional error.
 
@@ -389,7 +408,7 @@ class RadiusSearch:
         libraries: list[ForceLibrary | None] = []
         first_error = None
         for params in self.params:
-            library = copy.deepcopy(base)
+            library = _copy_library(base)
             try:
                 _apply(library, params)
             except ValueError as error:
@@ -478,10 +497,15 @@ class RadiusSearch:
         rows = [np.flatnonzero(codes == g) for g in range(len(groups))]
         finite = np.isfinite(X)
         every_finite = bool(finite.all())
+        regressor = NonNegativeLeastSquares() if self.regressor is None else self.regressor
         if every_finite:  # every candidate has all rows: the rules per column, once
             acts = (X != 0.0).any(axis=0)
             by_group = [(X[r], y[r]) for r in rows]
             weak_by_group = [inactive_terms(X_g, self.min_activity) for X_g, _ in by_group]
+            if _plain_least_squares(regressor):
+                # ||X_S c - y|| = ||R[:, S] c - R[:, -1]|| for R of [X y]: each group's rows are
+                # compressed once, and every candidate is fitted on its columns of R
+                by_group = [_compressed(X_g, y_g) for X_g, y_g in by_group]
         # one block per candidate and group; identical blocks (the same columns, the same weak
         # ones zeroed) are solved once: ``members`` lists the (candidate, group) of each block
         blocks: list[tuple[FloatArray, FloatArray]] = []
@@ -516,8 +540,8 @@ class RadiusSearch:
                 members.append([(c, g)])
         coef = np.full((n_cand, len(groups), n_terms), np.nan)
         if blocks:
-            regressor = NonNegativeLeastSquares() if self.regressor is None else self.regressor
-            result = solve_many(regressor, blocks, zero_columns="drop")
+            # the blocks are columns of checked designs (finite, 2-d floats)
+            result = solve_many(regressor, blocks, zero_columns="drop", check_input=False)
             solved = result.coef
             # a term at 0 takes no part in the optimum, but the solver's rounding of the others
             # still depends on its column: refitted without it, candidates that differ only in
@@ -531,7 +555,7 @@ class RadiusSearch:
                 again.setdefault((g, *kept.tolist()), []).append(int(i))
             if again:
                 refit = [blocks[same[0]] for same in again.values()]
-                coef_again = solve_many(regressor, refit, zero_columns="drop").coef
+                coef_again = solve_many(regressor, refit, zero_columns="drop", check_input=False).coef
                 for same, value in zip(again.values(), coef_again, strict=True):
                     solved[same] = value
             block = np.array([i for i, m in enumerate(members) for _ in m], dtype=np.intp)
@@ -662,7 +686,7 @@ class RadiusSearch:
 
     def library_of(self, params: Mapping[str, Any], train: Sequence[int]) -> ForceLibrary:
         """The library of a grid point for fits on the blocks ``train``."""
-        return _apply(copy.deepcopy(self.base_library(train)), params)
+        return _apply(_copy_library(self.base_library(train)), params)
 
     def model(
         self,
@@ -787,7 +811,7 @@ def nested_cross_validation(
     NestedCrossValidation
     """
     designs = search.designs
-    baseline = ForceLibrary([copy.deepcopy(designs.reference)]) if baseline is None else baseline
+    baseline = ForceLibrary([_copied(designs.reference)]) if baseline is None else baseline
     labels = np.arange(designs.n_blocks)
     records, all_rows = [], []
     result = NestedCrossValidation(pd.DataFrame(), pd.DataFrame(), [], [], [], [], [])

@@ -42,6 +42,7 @@ from forcefit.regressors.engine import (
     ZeroColumns,
     _check_blocks,
     _check_solver_settings,
+    _feature_names,
     _fit_data,
     _Objective,
     _solve_blocks,
@@ -346,6 +347,7 @@ def solve_many(
     feature_names: Sequence[str] | None = None,
     *,
     zero_columns: ZeroColumns = "raise",
+    check_input: bool = True,
 ) -> ManyFitResult:
     """Fit one non-negative coefficient vector per block of rows, all in one solve.
 
@@ -370,6 +372,11 @@ def solve_many(
         What to do with a column that is identically zero (or constant, with an intercept) in a
         block: raise a ``ValueError`` naming block and column, or leave the term out of that
         block (coefficient 0, flagged in ``ManyFitResult.dropped``).
+    check_input : bool, default=True
+        Check every block (shapes, finite values; :func:`check_design`). ``False`` is for a
+        caller that built the blocks itself from checked data, as 2-d float arrays ``(X_b,
+        y_b)`` of finite values (scikit-learn's ``check_input=False``): a malformed block is
+        then not reported by name.
 
     Returns
     -------
@@ -391,5 +398,9 @@ def solve_many(
         )
     if zero_columns not in ("raise", "drop"):
         raise ValueError(f"zero_columns must be 'raise' or 'drop', got {zero_columns!r}")
-    checked, names = _check_blocks(blocks, feature_names)
+    if check_input:
+        checked, names = _check_blocks(blocks, feature_names)
+    else:
+        checked = [(X, y, None) for X, y in blocks]
+        names = _feature_names(checked[0][0].shape[1], feature_names)
     return regressor._solve(checked, names, zero_columns, lambda b: f"blocks[{b}]: ")

@@ -705,3 +705,12 @@ def test_solver_error_when_the_exact_path_fails(monkeypatch):
     monkeypatch.setattr(engine, "_nnls_kernel", stuck)
     with pytest.raises(SolverError, match=r"block 0: status 'max_iter'"):
         NonNegativeLeastSquares().fit(X, y)
+
+
+def test_solve_many_without_checking_its_input_gives_the_same_fit():
+    rng = np.random.default_rng(7)
+    blocks = [(rng.normal(size=(40, 3)), rng.normal(size=40)) for _ in range(4)]
+    checked = solve_many(NonNegativeLeastSquares(), blocks)
+    trusted = solve_many(NonNegativeLeastSquares(), blocks, check_input=False)
+    np.testing.assert_array_equal(trusted.coef, checked.coef)
+    assert trusted.feature_names == checked.feature_names
