@@ -218,6 +218,14 @@ class CasadiGeometry(Geometry):
         self.what = what
         self._gates: dict[tuple[int, Any, float], tuple[Any, Any, Any]] = {}
 
+    def gate_widths(self) -> dict[int, float]:
+        """The narrowest width of the gates evaluated so far at each symbolic radius (by id)."""
+        widths: dict[int, float] = {}
+        for (_, radius_key, width), (_, _, radius) in self._gates.items():
+            if _is_symbol(radius):
+                widths[radius_key] = min(widths.get(radius_key, math.inf), width)
+        return widths
+
     def _squared(self, v: PairVector) -> Any:
         if "n2" not in v.cache:
             v.cache["n2"] = v.x * v.x + v.y * v.y
@@ -716,17 +724,6 @@ def probe(term: Any, what: str, radii: Mapping[str, Any] | None = None) -> dict[
         ca.SX.sym("x", n, 2), ca.SX.sym("vp", n, 2), ca.SX.sym("h", 1, 2), ca.SX.sym("sel", n, n), what
     )
     g.term = term.name
-    widths: dict[Any, float] = {}
-    original = g.gate
-
-    def recording_gate(distance: Any, radius: Any, width: float) -> Any:
-        value = original(distance, radius, width)
-        key = id(radius) if _is_symbol(radius) else None
-        if key is not None:
-            widths[key] = min(widths.get(key, math.inf), float(width))
-        return value
-
-    g.gate = recording_gate  # type: ignore[method-assign]
     try:
         value = term.forces(g, term.values(**(radii or {})))
     except SmoothGateError:
@@ -735,7 +732,7 @@ def probe(term: Any, what: str, radii: Mapping[str, Any] | None = None) -> dict[
         raise NoSymbolicForm(f"{type(error).__name__}: {error}") from error
     if not isinstance(value, PairVector):
         raise NoSymbolicForm(f"its formula returned {type(value).__name__}, not a vector of the geometry")
-    return widths
+    return g.gate_widths()
 
 
 def library_radii_spec(library: Any, what: str = "fit_radii") -> LibraryRadii:
