@@ -194,10 +194,6 @@ class GeneralisationConfig(StudyConfig):
                 "max_steps": self.max_steps}
 
 
-#: the result of :func:`run` (the common :class:`studies._common.Result`)
-GeneralisationResult = Result
-
-
 # -- policies and evaluations (module level: joblib workers import them) --------------------------
 
 
@@ -560,7 +556,6 @@ __all__ = [
     "STUDY",
     "THESIS",
     "GeneralisationConfig",
-    "GeneralisationResult",
     "comparison_table",
     "evaluation_table",
     "headline_rows",

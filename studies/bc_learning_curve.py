@@ -233,10 +233,6 @@ class LearningCurveConfig(StudyConfig):
                 "max_steps": self.max_steps}
 
 
-#: the result of :func:`run` (the common :class:`studies._common.Result`)
-LearningCurveResult = Result
-
-
 # -- cells (module level: joblib workers import them) ---------------------------------------------
 
 
@@ -682,7 +678,6 @@ __all__ = [
     "STUDY",
     "THESIS",
     "LearningCurveConfig",
-    "LearningCurveResult",
     "cells_table",
     "curve_table",
     "dog_setting",

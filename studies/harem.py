@@ -212,10 +212,6 @@ class HaremConfig(StudyConfig):
             raise ValueError("instance_variation applies to the synthetic harem, not to data")
 
 
-#: the result of :func:`run` (the common :class:`studies._common.Result`)
-HaremResult = Result
-
-
 # -- data -----------------------------------------------------------------------------------------
 def _check_harem_data(data: TrajectorySet) -> None:
     """Refuse data the harem model cannot be fitted to, naming the instance."""
@@ -1145,7 +1141,6 @@ __all__ = [
     "THESIS",
     "Evaluation",
     "HaremConfig",
-    "HaremResult",
     "VectorAnalysis",
     "ablation_table",
     "analyse_vectors",

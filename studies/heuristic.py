@@ -103,10 +103,6 @@ class HeuristicConfig(StudyConfig):
     )
 
 
-#: the result of :func:`run` (the common :class:`studies._common.Result`)
-HeuristicResult = Result
-
-
 def _cell(config: HeuristicConfig, n_sheep: int, cells: Path) -> dict[str, Any]:
     """The episodes of one flock size: from the cache, or run and cached."""
     horizon = max(config.time_limits)
@@ -299,7 +295,6 @@ __all__ = [
     "STUDY",
     "THESIS_SIZES",
     "HeuristicConfig",
-    "HeuristicResult",
     "headline_rows",
     "main",
     "reproduce",

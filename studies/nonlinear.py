@@ -165,10 +165,6 @@ class NonlinearConfig(StudyConfig):
             raise ValueError("quick selects the small synthetic harem; it cannot be used with data")
 
 
-#: the result of :func:`run` (the common :class:`studies._common.Result`)
-NonlinearResult = Result
-
-
 def _description(config: NonlinearConfig) -> str:
     if config.data is not None:
         return f"{Path(config.data).name} (SHA-1 {file_digest(config.data)[:12]})"
@@ -650,7 +646,6 @@ reproduce = STUDY.reproduce
 __all__ = [
     "STUDY",
     "NonlinearConfig",
-    "NonlinearResult",
     "headline_rows",
     "main",
     "matching_figure",

@@ -195,10 +195,6 @@ class SheepRecoveryConfig(StudyConfig):
     seed: int = setting(0, check=non_negative_int, help="root seed of the episodes")
 
 
-#: the result of :func:`run` (the common :class:`studies._common.Result`)
-SheepRecoveryResult = Result
-
-
 # -- truth ----------------------------------------------------------------------------------------
 def truth(params: FlockParams | None = None) -> dict[str, float]:
     """The ratios the heading fit should return: c/h, rho_a/h, rho_s/h by forcefit term name.
@@ -1018,7 +1014,6 @@ __all__ = [
     "TERMS",
     "THESIS",
     "SheepRecoveryConfig",
-    "SheepRecoveryResult",
     "activity_table",
     "cell_specs",
     "cells_table",

@@ -332,10 +332,6 @@ class TimeVaryingConfig(StudyConfig):
             )
 
 
-#: the result of :func:`run` (the common :class:`studies._common.Result`)
-TimeVaryingResult = Result
-
-
 def change_scenario(config: TimeVaryingConfig, seed: int) -> dict[str, Any]:
     """One harem instance with the change, and the changed mare's rows of the design.
 
@@ -673,7 +669,6 @@ __all__ = [
     "TERMS",
     "BenchmarkSettings",
     "TimeVaryingConfig",
-    "TimeVaryingResult",
     "benchmark_alpha",
     "benchmark_problem",
     "benchmark_table",
