@@ -6,6 +6,7 @@
                                 [--backend loky|dask] [--scheduler ADDRESS] [--only NAME ...]
                                 [--quiet]
     python -m studies list
+    python -m studies compare OLD NEW [--skip NAME ...]
 
 Every study is an entry of :data:`STUDIES`: its ``"module:function"``, where
 ``function(out, quick, n_jobs, verbose)`` runs the study into ``out / <name>`` and returns a result
@@ -27,6 +28,9 @@ rows are its ``headline_rows``. Modules are imported only when their study runs.
   or the backend.
 - Finished cells are cached in each study's directory with atomic writes, keyed by their
   settings; a killed run, started again, resumes and writes the same ``summary.json`` files.
+- ``compare`` checks that a change changed no number: it compares every ``summary.json`` of two
+  results directories value by value, floats bit for bit, prints each difference and exits 1 when
+  there is one (``--skip performance``: its timings always differ).
 - A study that fails is reported (with its traceback) and the others still run; the exit status
   is then 1.
 """
@@ -52,7 +56,7 @@ from pathlib import Path
 from typing import Any
 
 from forcefit.validation import positive_int
-from studies._common import Reporter, json_ready, reporting, write_json_atomically
+from studies._common import Reporter, compare_results, json_ready, reporting, write_json_atomically
 
 
 @dataclass(frozen=True)
@@ -525,6 +529,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--only", nargs="+", metavar="NAME", help="run only these studies")
     run.add_argument("--quiet", action="store_true", help="no progress bars or messages")
     commands.add_parser("list", help="list the registered studies")
+    compare = commands.add_parser(
+        "compare", help="compare every summary.json of two results directories, exactly"
+    )
+    compare.add_argument("old", metavar="OLD", help="results directory of the earlier run")
+    compare.add_argument("new", metavar="NEW", help="results directory of the later run")
+    compare.add_argument("--skip", nargs="+", default=[], metavar="NAME",
+                         help="studies left out (performance: its timings always differ)")
     return parser
 
 
@@ -536,6 +547,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name, study in STUDIES.items():
             print(f"{name}\t{study.entry}\t{study.thesis}")
         return 0
+    if args.command == "compare":
+        differences, compared = compare_results(Path(args.old), Path(args.new), skip=args.skip)
+        print("\n".join([*differences, f"{len(differences)} difference(s) in {compared} summaries"]))
+        return 1 if differences or not compared else 0
     if args.scheduler and args.backend != "dask":
         parser.error("--scheduler needs --backend dask")
     try:

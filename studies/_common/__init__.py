@@ -87,6 +87,7 @@ from studies._common.config import (
 )
 from studies._common.output import (
     RUN_KEYS,
+    compare_results,
     digest,
     file_digest,
     fmt,
@@ -94,6 +95,7 @@ from studies._common.output import (
     markdown_table,
     records,
     split_run_facts,
+    summary_differences,
     write_json_atomically,
     write_summary,
 )
@@ -129,6 +131,7 @@ __all__ = [
     "build_parser",
     "check_settings",
     "data_setting",
+    "compare_results",
     "digest",
     "file_digest",
     "finish",
@@ -165,6 +168,7 @@ __all__ = [
     "setting",
     "settings",
     "split_run_facts",
+    "summary_differences",
     "start",
     "write_json_atomically",
     "write_summary",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -122,3 +123,54 @@ def markdown_table(frame: pd.DataFrame, index: bool = False, empty: str = "(not 
         values = [f"{v:.3f}" if isinstance(v, float) else str(v) for v in row.to_numpy()]
         lines.append("| " + " | ".join(([str(label)] if index else []) + values) + " |")
     return "\n".join(lines)
+
+
+def summary_differences(old: Any, new: Any, path: str = "") -> list[str]:
+    """Where two JSON values differ, exactly (floats bit for bit): ``"path: old -> new"`` lines.
+
+    Dicts are compared key by key, lists item by item (and by length); a value of another type
+    or another value is a difference.
+
+    >>> summary_differences({"a": [1.0, 2.0], "b": 1}, {"a": [1.0, 2.5], "c": 1})
+    ['a[1]: 2.0 -> 2.5', 'b: missing in new', 'c: missing in old']
+    """
+    if isinstance(old, dict) and isinstance(new, dict):
+        out = []
+        for key in sorted(set(old) | set(new), key=str):
+            where = f"{path}/{key}" if path else str(key)
+            if key not in new:
+                out.append(f"{where}: missing in new")
+            elif key not in old:
+                out.append(f"{where}: missing in old")
+            else:
+                out += summary_differences(old[key], new[key], where)
+        return out
+    if isinstance(old, list) and isinstance(new, list):
+        out = [f"{path}: {len(old)} items -> {len(new)}"] if len(old) != len(new) else []
+        for i, (a, b) in enumerate(zip(old, new, strict=False)):
+            out += summary_differences(a, b, f"{path}[{i}]")
+        return out
+    if type(old) is not type(new) or old != new:
+        return [f"{path}: {old!r} -> {new!r}"]
+    return []
+
+
+def compare_results(old: Path, new: Path, skip: Sequence[str] = ()) -> tuple[list[str], int]:
+    """The differences between the ``summary.json`` files of two results directories.
+
+    Every ``<study>/summary.json`` under ``old`` (studies in ``skip`` left out) is compared
+    with the same file under ``new`` (:func:`summary_differences`). Returns the difference
+    lines, each starting with the study's path, and the number of summaries compared.
+    """
+    old, new = Path(old), Path(new)
+    files = sorted(p.relative_to(old) for p in old.rglob("summary.json") if p.relative_to(old).parts[0] not in skip)
+    out = []
+    for rel in files:
+        where = str(rel.parent)
+        if not (new / rel).exists():
+            out.append(f"{where}: missing in new")
+            continue
+        out += [f"{where}/{line}" for line in summary_differences(
+            json.loads((old / rel).read_text()), json.loads((new / rel).read_text())
+        )]
+    return out, len(files)

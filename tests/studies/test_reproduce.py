@@ -231,3 +231,16 @@ def test_the_same_numbers_on_a_dask_cluster_of_two_workers(tmp_path, tiny_regist
     assert run["backend"] == "dask" and run["workers"] == 2 and run["scheduler"].startswith("tcp://")
     assert summaries(tmp_path / "dask") == summaries(tmp_path / "one")
     assert set(summaries(tmp_path / "one")) == {"heuristic", "time_varying"}
+
+
+def test_compare_finds_every_changed_number_and_nothing_else(tmp_path, capsys):
+    from studies._common import write_json_atomically
+
+    for run, value in (("old", 0.1 + 0.2), ("new", 0.3)):  # differ in the last bit
+        write_json_atomically(tmp_path / run / "a" / "summary.json", {"x": [1, value], "n": 3})
+        write_json_atomically(tmp_path / run / "b" / "summary.json", {"n": 3})
+    assert entry.main(["compare", str(tmp_path / "old"), str(tmp_path / "new")]) == 1
+    out = capsys.readouterr().out.splitlines()
+    assert out == ["a/x[1]: 0.30000000000000004 -> 0.3", "1 difference(s) in 2 summaries"]
+    assert entry.main(["compare", str(tmp_path / "old"), str(tmp_path / "new"), "--skip", "a"]) == 0
+    assert capsys.readouterr().out.strip() == "0 difference(s) in 1 summaries"
