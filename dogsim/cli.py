@@ -4,6 +4,7 @@
 
     dogsim evaluate --policy heuristic --sheep 25 --episodes 125 --seed 0 [--max-steps 500] [--json]
     dogsim simulate --sheep 25 --seed 0 [--episode 0] [--max-steps 500] --plot episode.png
+    dogsim simulate --sheep 25 --seed 0 --gif episode.gif [--every 2] [--fps 20]
     dogsim train --sheep 25 --demos 125 --seed 0 [--dagger ROUNDS] [--encoding thesis|relative]
                  [--epochs E] -o policy.joblib
     dogsim evaluate --policy policy.joblib --sheep 50 --episodes 125 --seed 1 --json
@@ -25,7 +26,7 @@ from typing import Any
 from dogsim.env import HerdingConfig
 from dogsim.flock import FlockParams
 from dogsim.policies import load_policy
-from dogsim.render import plot_episode, pyplot
+from dogsim.render import animate_episode, plot_episode, pyplot
 from dogsim.runner import run
 from forcefit.validation import (
     argument_type,
@@ -103,11 +104,20 @@ def _configure_simulate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", default="heuristic", help="the dog (default heuristic)")
     _add_task_arguments(parser)
     parser.add_argument("--episode", type=_non_negative_int, default=0, help="episode index of the seed (default 0)")
-    parser.add_argument("--plot", required=True, metavar="PNG", help="where to save the picture")
+    parser.add_argument("--plot", metavar="PNG", help="where to save the picture of the trajectories")
+    parser.add_argument("--gif", metavar="GIF", help="where to save the episode as an animation (.gif)")
+    parser.add_argument(
+        "--every", type=_positive_int, default=2, help="animate every n-th step (default 2)"
+    )
+    parser.add_argument("--fps", type=_positive_int, default=20, help="frames per second of the animation (default 20)")
     parser.add_argument("--json", action="store_true", help="also print the outcome as JSON")
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    if args.plot is None and args.gif is None:
+        raise ValueError("give --plot PNG, --gif GIF or both: where to save the episode")
+    if args.gif is not None and not args.gif.lower().endswith(".gif"):
+        raise ValueError(f"--gif must end in .gif, got {args.gif!r}")
     policy = load_policy(args.policy)
     config = config_from_args(args)
     result = run(policy, args.sheep, seed=args.seed, episodes=[args.episode], config=config, record=True)
@@ -117,12 +127,21 @@ def _simulate(args: argparse.Namespace) -> int:
         f"{args.sheep} sheep, seed {args.seed}, episode {args.episode}: "
         f"{outcome} after {int(result.steps[0])} steps"
     )
-    plt = pyplot()
-    figure, ax = plt.subplots(figsize=(9, 7))
-    plot_episode(result.recording, 0, config, ax=ax, title=title)
-    figure.tight_layout()
-    figure.savefig(args.plot, dpi=120)
-    plt.close(figure)
+    written = []
+    if args.plot is not None:
+        plt = pyplot()
+        figure, ax = plt.subplots(figsize=(9, 7))
+        plot_episode(result.recording, 0, config, ax=ax, title=title)
+        figure.tight_layout()
+        figure.savefig(args.plot, dpi=120)
+        plt.close(figure)
+        written.append(f"picture written to {args.plot}")
+    if args.gif is not None:
+        animate_episode(
+            result.recording, args.gif, 0, config, every=args.every, fps=args.fps,
+            title=f"{args.sheep} sheep, episode {args.episode}",
+        )
+        written.append(f"animation written to {args.gif}")
     record = {
         "n_sheep": args.sheep,
         "seed": args.seed,
@@ -130,8 +149,9 @@ def _simulate(args: argparse.Namespace) -> int:
         "success": bool(result.success[0]),
         "steps": int(result.steps[0]),
         "plot": args.plot,
+        "gif": args.gif,
     }
-    print(json.dumps(record) if args.json else f"{title}; picture written to {args.plot}")
+    print(json.dumps(record) if args.json else f"{title}; {', '.join(written)}")
     return 0
 
 
@@ -229,7 +249,7 @@ def _train(args: argparse.Namespace) -> int:
 #: subcommand name -> (configure(parser), handler(args) -> exit code, one-line help)
 COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int], str]] = {
     "evaluate": (_configure_evaluate, _evaluate, "success rate and steps to goal of a dog"),
-    "simulate": (_configure_simulate, _simulate, "run one episode and draw its trajectories"),
+    "simulate": (_configure_simulate, _simulate, "run one episode and draw its trajectories or animate it"),
     "train": (_configure_train, _train, "train a dog by behavioural cloning of the heuristic (and DAgger)"),
 }
 

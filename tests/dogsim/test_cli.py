@@ -60,3 +60,21 @@ def test_a_goal_outside_the_field_is_refused(capsys):
 
 def test_subcommands_are_registered():
     assert {"evaluate", "simulate"} <= set(COMMANDS)
+
+
+def test_simulate_writes_an_animation_that_opens(tmp_path, capsys):
+    from PIL import Image
+
+    path = tmp_path / "episode.gif"
+    assert main(["simulate", "--sheep", "5", "--max-steps", "8", "--gif", str(path), "--every", "4", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["gif"] == str(path) and record["plot"] is None
+    with Image.open(path) as image:
+        assert image.format == "GIF" and image.n_frames == 3
+
+
+def test_simulate_needs_somewhere_to_write(tmp_path, capsys):
+    assert main(["simulate", "--sheep", "5"]) == 2
+    assert "give --plot PNG, --gif GIF or both" in capsys.readouterr().err
+    assert main(["simulate", "--sheep", "5", "--gif", str(tmp_path / "a.png")]) == 2
+    assert "--gif must end in .gif, got" in capsys.readouterr().err

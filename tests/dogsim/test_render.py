@@ -67,3 +67,34 @@ def test_the_evaluation_module_still_offers_the_pictures():
     from dogsim.evaluate import plot_episode as episode_plot
 
     assert episode_plot is plot_episode and state_picture is draw_state
+
+
+def test_animate_episode_writes_a_gif_that_opens(tmp_path):
+    from PIL import Image
+
+    from dogsim.render import animate_episode
+
+    result = run("heuristic", 6, n_episodes=2, seed=0, max_steps=12, record=True)
+    path = animate_episode(result.recording, tmp_path / "episode.gif", episode=1, every=5, size=120)
+    with Image.open(path) as image:
+        assert image.format == "GIF" and image.size == (120, 120)
+        assert image.n_frames == 4  # steps 0, 5, 10 and the last, 12
+    with pytest.raises(ValueError, match=r"path must end in \.gif, got '.*episode\.png'"):
+        animate_episode(result.recording, tmp_path / "episode.png")
+
+
+def test_animate_trajectories_draws_several_dogs_and_checks_shapes(tmp_path):
+    from PIL import Image
+
+    from dogsim.render import animate_trajectories
+
+    sheep = 100.0 + np.cumsum(np.ones((4, 5, 2)), axis=0)
+    dogs = np.stack([np.linspace([200.0, 200.0], [150.0, 150.0], 4), np.linspace([20.0, 200.0], [50.0, 150.0], 4)], 1)
+    task = {"field": FlockParams(), "goal": (0.0, 0.0), "goal_radius": 10.0}
+    path = animate_trajectories(sheep, dogs, tmp_path / "two.gif", every=1, size=80, **task)
+    with Image.open(path) as image:
+        assert image.n_frames == 4
+    with pytest.raises(ValueError, match=r"dog must have shape \(4, 2\) or \(4, n_dogs, 2\), got \(3, 2\)"):
+        animate_trajectories(sheep, dogs[:3, 0], tmp_path / "x.gif", **task)
+    with pytest.raises(ValueError, match=r"collecting must have shape \(4,\) or \(3,\), got \(2,\)"):
+        animate_trajectories(sheep, dogs, tmp_path / "x.gif", collecting=np.zeros(2, bool), **task)
