@@ -70,6 +70,7 @@ nav:
           - forcefit.arena: api/forcefit/arena.md
           - forcefit.neighbours: api/forcefit/neighbours.md
           - forcefit.library: api/forcefit/library.md
+          - forcefit.kernels: api/forcefit/kernels.md
           - forcefit.regressors: api/forcefit/regressors.md
           - forcefit.model: api/forcefit/model.md
           - forcefit.metrics: api/forcefit/metrics.md

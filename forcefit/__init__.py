@@ -3,7 +3,8 @@
 Trajectories (:mod:`forcefit.data`) become a design matrix of typed force terms
 (:mod:`forcefit.terms`, each a formula on :mod:`forcefit.geometry`; :mod:`forcefit.library`),
 whose non-negative coefficients are fitted with cvxpy and CLARABEL (:mod:`forcefit.regressors`,
-:mod:`forcefit.model`), with zone radii fitted and trajectories matched with casadi
+:mod:`forcefit.model`), or interaction kernels learned as functions of distance
+(:mod:`forcefit.kernels`), with zone radii fitted and trajectories matched with casadi
 (:mod:`forcefit.nonlinear`), and judged by rollouts (:mod:`forcefit.metrics`,
 :mod:`forcefit.selection`).
 
@@ -36,6 +37,8 @@ _PUBLIC: dict[str, str] = {
     "forcefit.arena": "Arena CircularWall RectangularWall estimate_arena minimum_enclosing_circle "
     "plot_arena",
     "forcefit.library": "ForceLibrary DesignMatrix harem sheep",
+    "forcefit.kernels": "Kernel KernelColumn KernelRegression KernelFit fit_kernels kernel_library "
+    "kernel_zones plot_kernels",
     "forcefit.regressors": "NonNegativeLeastSquares NonNegativeRidge NonNegativeLasso "
     "NonNegativeElasticNet TimeVaryingCoefficients SolverError solve_many",
     "forcefit.model": "ForceModel Rollout simulate_models refine_heading inactive_terms",
@@ -60,6 +63,7 @@ _SUBMODULES = (
     "data",
     "datasets",
     "geometry",
+    "kernels",
     "library",
     "metrics",
     "model",
