@@ -8,9 +8,11 @@ alone, inside any batch, and in the env.
 
 A step, for every episode that is still running:
 
-1. the dog moves by the controller's displacement (in the env: ``dog_speed`` along the action's
-   direction), from the state at time t;
-2. the sheep respond to the dog's new position (:class:`dogsim.flock.StrombomFlock`);
+1. the dogs move by the controller's displacements (in the env: ``dog_speed`` along the action's
+   direction), from the state at time t; a dog that moved takes the direction of its move as its
+   heading (what its view cone looks along);
+2. the sheep respond to the dogs' new positions (:class:`dogsim.flock.StrombomFlock`; with
+   several dogs, each sheep is repelled by every dog within r_s, see :mod:`dogsim.flock`);
 3. the step counter advances; the episode **succeeds** when the flock's centre of mass is
    closer than ``goal_radius`` to the goal (checked after every step), and is **done** when it
    succeeded or has taken ``max_steps`` steps.
@@ -20,9 +22,13 @@ Finished episodes are frozen: nothing of theirs moves or draws random numbers an
 Random streams. Episode ``i`` of seed ``s`` draws from
 ``Generator(PCG64(SeedSequence(s, spawn_key=(i,))))`` (the ``i``-th child of
 ``SeedSequence(s).spawn``): first its starting flock (positions, then headings, see
-:func:`dogsim.flock.initial_flock`), then the dog's start, uniform in the field, then, for every
-step, ``random((n_sheep, 2))``: column 0 is the angle of each sheep's noise direction (times
-2 pi), column 1 its grazing draw (a grazing step when below p). Draws are made in blocks of many
+:func:`dogsim.flock.initial_flock`), then the dogs' starts, ``uniform(0, field_size, (n_dogs, 2))``
+(one dog: ``uniform(0, field_size, 2)``, the same numbers), then, for dogs 1, 2, ... in order,
+redraws ``uniform(0, field_size, 2)`` of a dog while it is closer than ``3 r_a`` to an earlier one,
+then, for every step, ``random((n_sheep, 2))``: column 0 is the angle of each sheep's noise
+direction (times 2 pi), column 1 its grazing draw (a grazing step when below p); one draw per
+sheep per step whatever the number of dogs. The dogs' first headings point at the centre of the
+start square (no draw). Draws are made in blocks of many
 steps; a block is the same numbers as the steps drawn one at a time, so the block length never
 changes a trajectory.
 """
@@ -51,6 +57,7 @@ from dogsim._typing import (
 )
 from dogsim.flock import (
     FlockParams,
+    FlockTerm,
     StrombomFlock,
     centre_of_mass,
     check_flock_arrays,
@@ -63,10 +70,14 @@ from dogsim.shepherd import (
     furthest_sheep,
     is_collecting,
     nearest_sheep_distance,
+    perceive,
+    sight,
 )
+from forcefit.neighbours import unit_vectors
 from forcefit.validation import (
     is_integer,
     non_negative_int,
+    number,
     one_of,
     optional,
     positive_int,
@@ -142,6 +153,29 @@ class HerdingConfig:
     dog_speed : float, default 1.5
         Length of the dog's step: every env action moves the dog this far, and it is the
         heuristic dog's default speed (delta_s).
+    n_dogs : int, default 1
+        Dogs per episode. They start uniformly in the field at least ``3 r_a`` apart, so the
+        field places at most ``floor(field_size^2 / (2 pi (3 r_a)^2))`` of them
+        (:meth:`max_dogs`).
+    vision_radius : float or None, default None
+        None: every dog sees every sheep (the thesis). A radius: a dog sees the sheep closer
+        than this (:func:`dogsim.shepherd.sight`); controllers and observations use only those.
+    view_angle : float or None, default None
+        None: a dog sees all around. An angle in degrees, in (0, 360]: the full width of the
+        view cone about the dog's heading.
+    sheep_terms : sequence of dogsim.flock.FlockTerm, default ()
+        More forces on the sheep, appended to Strömbom's (``StrombomFlock(extra_terms=...)``).
+
+    Examples
+    --------
+    >>> HerdingConfig(n_dogs=0)
+    Traceback (most recent call last):
+        ...
+    ValueError: n_dogs must be a positive integer, got 0
+    >>> HerdingConfig(vision_radius=0)
+    Traceback (most recent call last):
+        ...
+    ValueError: vision_radius must be None or a positive finite number, got 0
     """
 
     flock: FlockParams = field(default_factory=FlockParams)
@@ -149,6 +183,10 @@ class HerdingConfig:
     goal_radius: float = 10.0
     max_steps: int = 500
     dog_speed: float = 1.5
+    n_dogs: int = 1
+    vision_radius: float | None = None
+    view_angle: float | None = None
+    sheep_terms: tuple[FlockTerm, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.flock, FlockParams):
@@ -167,6 +205,38 @@ class HerdingConfig:
         object.__setattr__(self, "goal_radius", positive_number(self.goal_radius, "goal_radius"))
         object.__setattr__(self, "max_steps", positive_int(self.max_steps, "max_steps"))
         object.__setattr__(self, "dog_speed", positive_number(self.dog_speed, "dog_speed"))
+        object.__setattr__(self, "n_dogs", positive_int(self.n_dogs, "n_dogs"))
+        if self.n_dogs > self.max_dogs():
+            raise ValueError(
+                f"n_dogs must be at most {self.max_dogs()} (the dogs start at least 3 r_a = "
+                f"{self.dog_separation:g} apart in the field [0, {size:g}]^2), got {self.n_dogs}"
+            )
+        object.__setattr__(self, "vision_radius", optional(positive_number)(self.vision_radius, "vision_radius"))
+        angle = optional(number(0, 360, low_open=True))(self.view_angle, "view_angle")
+        object.__setattr__(self, "view_angle", angle)
+        terms = tuple(self.sheep_terms)
+        for k, t in enumerate(terms):
+            if not isinstance(t, FlockTerm):
+                raise TypeError(f"sheep_terms[{k}] must be a dogsim.flock.FlockTerm, got {type(t).__name__}")
+        object.__setattr__(self, "sheep_terms", terms)
+
+    @property
+    def dog_separation(self) -> float:
+        """How far apart the dogs start at least: ``3 r_a`` (the heuristic's stop distance)."""
+        return 3.0 * self.flock.r_a
+
+    def max_dogs(self) -> int:
+        """The most dogs the field places: ``floor(field_size^2 / (2 pi dog_separation^2))``.
+
+        Each dog's exclusion disc then covers at most half the field, so that the uniform
+        redraws of :class:`HerdingSimulation` end quickly.
+        """
+        return max(1, int(self.flock.field_size**2 / (2.0 * math.pi * self.dog_separation**2)))
+
+    @property
+    def full_vision(self) -> bool:
+        """Whether every dog sees every sheep (no vision radius, no view cone)."""
+        return self.vision_radius is None and self.view_angle is None
 
     def replace(self, **changes: Any) -> HerdingConfig:
         """A copy with some fields changed (``flock=`` may also be a dict of FlockParams fields)."""
@@ -176,14 +246,28 @@ class HerdingConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """All parameters, JSON-ready."""
-        return {
+        """All parameters, JSON-ready.
+
+        ``n_dogs``, ``vision_radius``, ``view_angle`` and ``sheep_terms`` are listed when they
+        differ from their defaults (one dog, full vision, no extra terms), so that the thesis's
+        tasks read as before.
+        """
+        out: dict[str, Any] = {
             "flock": self.flock.to_dict(),
             "goal": list(self.goal),
             "goal_radius": self.goal_radius,
             "max_steps": self.max_steps,
             "dog_speed": self.dog_speed,
         }
+        if self.n_dogs != 1:
+            out["n_dogs"] = self.n_dogs
+        if self.vision_radius is not None:
+            out["vision_radius"] = self.vision_radius
+        if self.view_angle is not None:
+            out["view_angle"] = self.view_angle
+        if self.sheep_terms:
+            out["sheep_terms"] = [t.to_dict() for t in self.sheep_terms]
+        return out
 
 
 def _is_pair(value: object) -> bool:
@@ -215,7 +299,8 @@ class HerdingState:
     sheep : ndarray of shape (n_episodes, n_sheep, 2)
     headings : ndarray of shape (n_episodes, n_sheep, 2)
         Heading of each sheep's last step.
-    dog : ndarray of shape (n_episodes, 2)
+    dogs : ndarray of shape (n_episodes, n_dogs, 2)
+        The dogs' positions (:attr:`dog` is the first dog's, shape (n_episodes, 2)).
     steps : ndarray of int, shape (n_episodes,)
         Steps taken so far.
     success : ndarray of bool, shape (n_episodes,)
@@ -225,16 +310,28 @@ class HerdingState:
     episode_ids : ndarray of int, shape (n_episodes,)
         Index of each episode in its seed's family of streams.
     config : HerdingConfig
+    dog_headings : ndarray of shape (n_episodes, n_dogs, 2), optional
+        The direction of each dog's last move (what its view cone looks along); when not given,
+        towards the centre of the flock's start square.
     """
 
     sheep: FlockArray
     headings: FlockArray
-    dog: EpisodeVectors
+    dogs: FlockArray
     steps: IntArray
     success: BoolArray
     done: BoolArray
     episode_ids: IntArray
     config: HerdingConfig
+    dog_headings: FlockArray | None = None
+
+    def __post_init__(self) -> None:
+        dogs = np.asarray(self.dogs, dtype=float)
+        if dogs.ndim == 2:
+            dogs = dogs[:, None, :]
+        object.__setattr__(self, "dogs", dogs)
+        if self.dog_headings is None:
+            object.__setattr__(self, "dog_headings", initial_dog_headings(dogs, self.config, self.sheep.shape[1]))
 
     @classmethod
     def from_arrays(
@@ -245,22 +342,27 @@ class HerdingState:
         headings: FlockArray | None = None,
         config: HerdingConfig | None = None,
         steps: IntArray | None = None,
+        dog_headings: FlockArray | None = None,
     ) -> HerdingState:
         """A validated state made from arrays (for controllers, tests and hand-made scenes).
 
         Parameters
         ----------
         sheep : ndarray of shape (n_episodes, n_sheep, 2)
-        dog : ndarray of shape (n_episodes, 2)
+        dog : ndarray of shape (n_episodes, 2) or (n_episodes, n_dogs, 2)
         headings : ndarray of shape (n_episodes, n_sheep, 2), optional
             Defaults to +x for every sheep.
         config : HerdingConfig, optional
+            Defaults to the thesis's task with as many dogs as ``dog`` holds.
         steps : ndarray of int, shape (n_episodes,), optional
             Defaults to zeros.
+        dog_headings : ndarray of shape (n_episodes, n_dogs, 2), optional
+            Defaults to towards the centre of the start square.
         """
-        config = HerdingConfig() if config is None else config
         sheep = np.asarray(sheep, dtype=float)
         dog = np.asarray(dog, dtype=float)
+        n_dogs = dog.shape[1] if dog.ndim == 3 else 1
+        config = HerdingConfig(n_dogs=n_dogs) if config is None else config
         if headings is None:
             headings = np.zeros_like(sheep)
             if headings.ndim == 3 and headings.shape[-1] == 2:
@@ -269,15 +371,42 @@ class HerdingState:
         check_flock_arrays(sheep, headings, dog)
         if sheep.shape[1] < 1:
             raise ValueError(f"the flock needs at least one sheep, got shape {sheep.shape}")
+        if n_dogs != config.n_dogs:
+            raise ValueError(f"dog holds {n_dogs} dogs per episode, but config.n_dogs is {config.n_dogs}")
         n = sheep.shape[0]
         steps = np.zeros(n, dtype=np.intp) if steps is None else np.asarray(steps, dtype=np.intp)
         if steps.shape != (n,):
             raise ValueError(f"steps must have shape ({n},), got {steps.shape}")
-        state = cls(sheep, headings, dog, steps, np.zeros(n, bool), np.zeros(n, bool), np.arange(n), config)
+        if dog_headings is not None:
+            dog_headings = np.asarray(dog_headings, dtype=float)
+            if dog_headings.shape != (n, n_dogs, 2):
+                raise ValueError(f"dog_headings must have shape ({n}, {n_dogs}, 2), got {dog_headings.shape}")
+        state = cls(sheep, headings, dog, steps, np.zeros(n, bool), np.zeros(n, bool), np.arange(n), config,
+                    dog_headings)
         success = state.goal_distance < config.goal_radius
         success &= steps > 0
         done = success | (steps >= config.max_steps)
         return dataclasses.replace(state, success=success, done=done)
+
+    @property
+    def dog(self) -> EpisodeVectors:
+        """The first dog's position (the only one's with one dog), shape (n_episodes, 2)."""
+        return self.dogs[:, 0]
+
+    @property
+    def n_dogs(self) -> int:
+        return int(self.dogs.shape[1])
+
+    @cached_property
+    def visible(self) -> BoolArray | None:
+        """Which sheep each dog sees, shape (n_episodes, n_dogs, n_sheep); None with full vision.
+
+        :func:`dogsim.shepherd.sight` with the configuration's vision radius and view angle.
+        """
+        config = self.config
+        if config.full_vision:
+            return None
+        return sight(self.sheep, self.dogs, self.dog_headings, config.vision_radius, config.view_angle)
 
     # -- sizes ----------------------------------------------------------------------------------
     @property
@@ -351,35 +480,87 @@ class HerdingState:
         return HerdingState(
             self.sheep[rows],
             self.headings[rows],
-            self.dog[rows],
+            self.dogs[rows],
             self.steps[rows],
             self.success[rows],
             self.done[rows],
             self.episode_ids[rows],
             self.config,
+            self.dog_headings[rows],
         )
 
 
-def observe(state: HerdingState) -> Observations:
-    """The thesis's ten-value observation of every episode (section 3.2.1).
+def initial_dog_headings(dogs: FlockArray, config: HerdingConfig, n_sheep: int) -> FlockArray:
+    """The dogs' first headings: towards the centre of the flock's start square (+x at it).
+
+    Parameters
+    ----------
+    dogs : ndarray of shape (n_episodes, n_dogs, 2)
+    config : HerdingConfig
+    n_sheep : int
+        Sets the start square (:meth:`dogsim.flock.FlockParams.start_square`).
+    """
+    low, high = config.flock.start_square(max(1, n_sheep))
+    heading = unit_vectors(0.5 * (low + high) - dogs)
+    heading[np.einsum("bdk,bdk->bd", heading, heading) == 0.0] = (1.0, 0.0)
+    return heading
+
+
+def observe(state: HerdingState, dog: int | None = None) -> Observations:
+    """The thesis's ten-value observation of every episode (section 3.2.1), as a dog sees it.
+
+    With full vision every dog sees the same centre of mass and furthest sheep; with a vision
+    radius or a view cone (:attr:`HerdingConfig.vision_radius`) they are those of the sheep the
+    dog sees (:func:`dogsim.shepherd.perceive`, the heuristic's own perception), and where it
+    sees none, the dog's own position (distance 0).
+
+    Parameters
+    ----------
+    state : HerdingState
+    dog : int, optional
+        Which dog observes. By default the only dog (shape (n_episodes, 10)) or, with several,
+        every dog (shape (n_episodes, n_dogs, 10)).
 
     Returns
     -------
-    ndarray of shape (n_episodes, 10)
+    ndarray of shape (n_episodes, 10) or (n_episodes, n_dogs, 10)
         Centre of mass (x, y), furthest sheep from it (x, y), goal (x, y), dog (x, y), distance
         centre-to-furthest, distance centre-to-goal (:data:`OBSERVATION_NAMES`).
     """
-    return np.concatenate(
-        [
-            state.centre,
-            state.furthest,
-            state.goal,
-            state.dog,
-            state.furthest_distance[:, None],
-            state.goal_distance[:, None],
-        ],
-        axis=1,
-    )
+    if dog is not None:
+        dog = int(dog)
+        if not 0 <= dog < state.n_dogs:
+            raise ValueError(f"dog must be an index in 0..{state.n_dogs - 1}, got {dog}")
+    if state.visible is None and (dog == 0 or (dog is None and state.n_dogs == 1)):
+        return np.concatenate(
+            [
+                state.centre,
+                state.furthest,
+                state.goal,
+                state.dog,
+                state.furthest_distance[:, None],
+                state.goal_distance[:, None],
+            ],
+            axis=1,
+        )
+    n, k = state.n_episodes, state.n_dogs
+    dogs = state.dogs if dog is None else state.dogs[:, dog : dog + 1]
+    m = dogs.shape[1]
+    if state.visible is None:
+        centre = np.repeat(state.centre[:, None], m, axis=1)
+        furthest = np.repeat(state.furthest[:, None], m, axis=1)
+        far = np.repeat(state.furthest_distance[:, None], m, axis=1)
+    else:
+        visible = state.visible if dog is None else state.visible[:, dog : dog + 1]
+        seen = perceive(np.repeat(state.sheep, m, axis=0), dogs.reshape(-1, 2), visible.reshape(n * m, -1))
+        centre = seen.centre.reshape(n, m, 2)
+        furthest = seen.furthest.reshape(n, m, 2)
+        far = seen.furthest_distance.reshape(n, m)
+    offset = centre - np.asarray(state.config.goal)
+    goal_distance = np.sqrt(np.einsum("bdk,bdk->bd", offset, offset))
+    goal = np.broadcast_to(np.asarray(state.config.goal), (n, m, 2))
+    out = np.concatenate([centre, furthest, goal, dogs, far[..., None], goal_distance[..., None]], axis=2)
+    return out[:, 0] if (dog is not None or k == 1) else out
 
 
 class HerdingSimulation:
@@ -441,18 +622,19 @@ class HerdingSimulation:
             ids = np.asarray([non_negative_int(e, "episode index") for e in episodes], dtype=np.intp)
             if ids.size == 0:
                 raise ValueError("episodes must not be empty")
-        self.flock = StrombomFlock(self.config.flock)
+        self.flock = StrombomFlock(self.config.flock, self.config.sheep_terms)
+        self.config.flock.start_square(self.n_sheep)  # the start square fits the field and fence
         self.rngs = [episode_rng(self.seed, int(i)) for i in ids]
         n = ids.size
+        k = self.config.n_dogs
         sheep = np.empty((n, self.n_sheep, 2))
         headings = np.empty((n, self.n_sheep, 2))
-        dog = np.empty((n, 2))
-        size = self.config.flock.field_size
+        dogs = np.empty((n, k, 2))
         for e, rng in enumerate(self.rngs):
             sheep[e], headings[e] = initial_flock(rng, self.n_sheep, self.config.flock)
-            dog[e] = rng.uniform(0.0, size, size=2)
+            dogs[e] = _place_dogs(rng, self.config)
         zeros = np.zeros(n, dtype=bool)
-        self.state = HerdingState(sheep, headings, dog, np.zeros(n, np.intp), zeros, zeros.copy(), ids, self.config)
+        self.state = HerdingState(sheep, headings, dogs, np.zeros(n, np.intp), zeros, zeros.copy(), ids, self.config)
         self._block_steps = int(
             max(1, min(_MAX_BLOCK_STEPS, _BLOCK_NUMBERS // max(1, n * self.n_sheep * 2)))
         )
@@ -472,19 +654,22 @@ class HerdingSimulation:
         return self._block[rows, k]
 
     def step(self, displacement: EpisodeVectors) -> HerdingState:
-        """Move each running episode's dog by ``displacement``, then its sheep; returns the new state.
+        """Move each running episode's dogs by ``displacement``, then its sheep; returns the new state.
 
         Parameters
         ----------
-        displacement : ndarray of shape (n_episodes, 2)
-            The dog's move in every episode (rows of finished episodes are ignored).
+        displacement : ndarray of shape (n_episodes, 2) or (n_episodes, n_dogs, 2)
+            The dogs' moves in every episode (rows of finished episodes are ignored); the first
+            shape for one dog.
         """
         state = self.state
         displacement = np.asarray(displacement, dtype=float)
-        if displacement.shape != (state.n_episodes, 2):
-            raise ValueError(
-                f"displacement must have shape ({state.n_episodes}, 2), got {displacement.shape}"
-            )
+        k = state.n_dogs
+        if displacement.shape == (state.n_episodes, 2) and k == 1:
+            displacement = displacement[:, None, :]
+        if displacement.shape != (state.n_episodes, k, 2):
+            expected = f"({state.n_episodes}, 2)" if k == 1 else f"({state.n_episodes}, {k}, 2)"
+            raise ValueError(f"displacement must have shape {expected}, got {displacement.shape}")
         running = ~state.done
         if not running.any():
             return state
@@ -492,19 +677,27 @@ class HerdingSimulation:
         rows = np.arange(state.n_episodes) if everyone else np.flatnonzero(running)
         move = displacement if everyone else displacement[rows]
         if not np.isfinite(move).all():
-            bad = rows[~np.isfinite(move).all(axis=1)][0]
-            raise ValueError(f"displacement must be finite, got {displacement[bad]} for episode row {bad}")
+            bad = rows[~np.isfinite(move).all(axis=(1, 2))][0]
+            shown = displacement[bad, 0] if k == 1 else displacement[bad]
+            raise ValueError(f"displacement must be finite, got {shown} for episode row {bad}")
 
         noise, graze = noise_from_uniforms(self._draws(rows), self.config.flock.p)
+        # the sheep see one dog as an (n, 2) array: the same arithmetic as the single-dog step
+        sheep_see = (lambda d: d[:, 0]) if k == 1 else (lambda d: d)
+        length = np.einsum("bdk,bdk->bd", move, move)
+        turned = np.where((length > 0.0)[..., None], unit_vectors(move, np.sqrt(length)), state.dog_headings[rows])
         if everyone:
-            dog = state.dog + move
-            sheep, headings = self.flock._step(state.sheep, state.headings, dog, noise, graze)
+            dogs = state.dogs + move
+            dog_headings = turned
+            sheep, headings = self.flock._step(state.sheep, state.headings, sheep_see(dogs), noise, graze)
         else:
-            dog = state.dog.copy()
-            dog[rows] += move
+            dogs = state.dogs.copy()
+            dogs[rows] += move
+            dog_headings = state.dog_headings.copy()
+            dog_headings[rows] = turned
             sheep, headings = state.sheep.copy(), state.headings.copy()
             sheep[rows], headings[rows] = self.flock._step(
-                state.sheep[rows], state.headings[rows], dog[rows], noise, graze
+                state.sheep[rows], state.headings[rows], sheep_see(dogs[rows]), noise, graze
             )
         self._clock += 1
         steps = state.steps + running
@@ -513,21 +706,35 @@ class HerdingSimulation:
         goal_distance = np.sqrt(np.einsum("bk,bk->b", offset, offset))
         success = state.success | (running & (goal_distance < self.config.goal_radius))
         done = success | (steps >= self.config.max_steps)
-        new = HerdingState(sheep, headings, dog, steps, success, done, state.episode_ids, self.config)
+        new = HerdingState(sheep, headings, dogs, steps, success, done, state.episode_ids, self.config, dog_headings)
         new.__dict__["centre"] = centre  # the cached properties, already computed
         new.__dict__["goal_distance"] = goal_distance
         self.state = new
         return new
 
 
-def _observation_bounds(config: HerdingConfig) -> tuple[FloatArray, FloatArray]:
+def _place_dogs(rng: np.random.Generator, config: HerdingConfig) -> FlockArray:
+    """One episode's dogs' starts, shape (n_dogs, 2) (the draws of the module docstring)."""
+    size = config.flock.field_size
+    if config.n_dogs == 1:
+        return rng.uniform(0.0, size, size=2)[None, :]
+    dogs = rng.uniform(0.0, size, size=(config.n_dogs, 2))
+    gap2 = config.dog_separation**2
+    for j in range(1, config.n_dogs):  # at most a few hundred dogs, once per episode
+        while (((dogs[:j] - dogs[j]) ** 2).sum(axis=1) < gap2).any():
+            dogs[j] = rng.uniform(0.0, size, size=2)
+    return dogs
+
+
+def _observation_bounds(config: HerdingConfig, n_sheep: int) -> tuple[FloatArray, FloatArray]:
     """Finite bounds that every observation of an episode of ``config`` lies within."""
     f = config.flock
+    start_low, start_high = f.start_square(n_sheep)
     reach_sheep = f.delta * config.max_steps
     reach_dog = config.dog_speed * config.max_steps
-    low = min(f.start_low - reach_sheep, -reach_dog, 0.0)
-    high = max(f.start_high + reach_sheep, f.field_size + reach_dog)
-    spread = math.sqrt(2.0) * (f.start_high - f.start_low + 2.0 * reach_sheep)
+    low = min(start_low - reach_sheep, -reach_dog, 0.0)
+    high = max(start_high + reach_sheep, f.field_size + reach_dog)
+    spread = math.sqrt(2.0) * (start_high - start_low + 2.0 * reach_sheep)
     span = math.sqrt(2.0) * (high - low)
     lows = np.array([low] * 8 + [0.0, 0.0])
     highs = np.array([high] * 8 + [spread, span])
@@ -602,10 +809,15 @@ class HerdingEnv(gymnasium.Env):
         self.config = HerdingConfig() if config is None else config
         if not isinstance(self.config, HerdingConfig):
             raise TypeError(f"config must be a HerdingConfig, got {type(self.config).__name__}")
+        if self.config.n_dogs != 1:
+            raise ValueError(
+                f"HerdingEnv moves one dog: config.n_dogs must be 1, got {self.config.n_dogs} "
+                "(run several dogs with dogsim.runner.run and a controller)"
+            )
         optional(one_of(self.metadata["render_modes"]))(render_mode, "render_mode")
         self.render_mode = render_mode
         self.action_space = spaces.Discrete(8)
-        low, high = _observation_bounds(self.config)
+        low, high = _observation_bounds(self.config, self.n_sheep)
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float64)
         # how to make this env again (gymnasium.make sets it too; check_env uses it)
         self.spec = dataclasses.replace(
@@ -708,6 +920,7 @@ __all__ = [
     "HerdingSimulation",
     "HerdingState",
     "episode_rng",
+    "initial_dog_headings",
     "observe",
     "snap_to_action",
 ]

@@ -162,6 +162,7 @@ class Recording:
     ----------
     sheep : ndarray of shape (n_steps + 1, n_episodes, n_sheep, 2)
     dog : ndarray of shape (n_steps + 1, n_episodes, 2)
+        The first dog (the only one with one dog).
     centre : ndarray of shape (n_steps + 1, n_episodes, 2)
         The flock's centre of mass.
     collecting : ndarray of bool, shape (n_steps + 1, n_episodes)
@@ -179,6 +180,8 @@ class Recording:
     collecting: np.ndarray
     steps: IntArray
     config: HerdingConfig | None = None
+    dogs: np.ndarray | None = None
+    """Every dog, shape (n_steps + 1, n_episodes, n_dogs, 2) (:func:`run` sets it)."""
 
 
 @dataclass
@@ -243,15 +246,14 @@ class RunResult:
     labelled: LabelledStates | None = None
 
 
-def _as_command(output: Any, n: int) -> DogCommand:
+def _as_command(output: Any, n: int, n_dogs: int = 1) -> DogCommand:
     if not isinstance(output, DogCommand):
         displacement = np.asarray(output, dtype=float)
         output = DogCommand(displacement, unit_vectors(displacement))
-    if np.shape(output.displacement) != (n, 2):
-        raise ValueError(
-            f"the controller must return displacements of shape ({n}, 2), "
-            f"got {np.shape(output.displacement)}"
-        )
+    shape = np.shape(output.displacement)
+    if not (shape == (n, n_dogs, 2) or (n_dogs == 1 and shape == (n, 2))):
+        expected = f"({n}, 2)" if n_dogs == 1 else f"({n}, {n_dogs}, 2)"
+        raise ValueError(f"the controller must return displacements of shape {expected}, got {shape}")
     return output
 
 
@@ -317,10 +319,11 @@ def run(
     samples: list[tuple[IntArray, IntArray, EpisodeVectors, BoolArray, dict[str, np.ndarray]]] = []
 
     def keep(state: HerdingState) -> None:
-        frames.append((state.sheep, state.dog, state.centre, state.collecting))
+        frames.append((state.sheep, state.dogs, state.centre, state.collecting))
 
     state = simulation.state
     n = state.n_episodes
+    n_dogs = state.n_dogs
     if record:
         keep(state)
     t = 0
@@ -329,9 +332,9 @@ def run(
         everyone = bool(running.all())
         rows = np.arange(n) if everyone else np.flatnonzero(running)
         view = state if everyone else state.select(rows)
-        command = _as_command(controller.command(view), rows.size)
+        command = _as_command(controller.command(view), rows.size, n_dogs)
         if label_with is not None:
-            label = command if label_with is controller else _as_command(label_with.command(view), rows.size)
+            label = command if label_with is controller else _as_command(label_with.command(view), rows.size, n_dogs)
             samples.append(
                 (
                     view.episode_ids,
@@ -344,8 +347,9 @@ def run(
         if everyone:
             displacement = np.asarray(command.displacement, dtype=float)
         else:
-            displacement = np.zeros((n, 2))
-            displacement[rows] = command.displacement
+            moves = np.asarray(command.displacement, dtype=float)
+            displacement = np.zeros((n, *moves.shape[1:]))
+            displacement[rows] = moves
         state = simulation.step(displacement)
         t += 1
         if record:
@@ -355,13 +359,15 @@ def run(
 
     recording = None
     if record:
+        dogs = np.stack([f[1] for f in frames])
         recording = Recording(
             sheep=np.stack([f[0] for f in frames]),
-            dog=np.stack([f[1] for f in frames]),
+            dog=dogs[:, :, 0],
             centre=np.stack([f[2] for f in frames]),
             collecting=np.stack([f[3] for f in frames]),
             steps=state.steps.copy(),
             config=config,
+            dogs=dogs,
         )
     labelled = None
     if label_with is not None:

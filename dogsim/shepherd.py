@@ -85,6 +85,107 @@ def nearest_sheep_distance(sheep: FlockArray, dog: EpisodeVectors) -> FloatArray
     return np.sqrt(np.einsum("bnk,bnk->bn", offset, offset).min(axis=1))
 
 
+def sight(
+    sheep: FlockArray,
+    dogs: FlockArray,
+    dog_headings: FlockArray | None,
+    radius: float | None,
+    view_angle: float | None = None,
+) -> BoolArray:
+    """Which sheep each dog sees: closer than ``radius`` and inside its view cone.
+
+    Parameters
+    ----------
+    sheep : ndarray of shape (n_episodes, n_sheep, 2)
+    dogs : ndarray of shape (n_episodes, n_dogs, 2)
+    dog_headings : ndarray of shape (n_episodes, n_dogs, 2) or None
+        Unit vectors the cones look along (needed with a ``view_angle``).
+    radius : float or None
+        A sheep is seen when ``|x_i - dog| < radius``; None for no limit.
+    view_angle : float or None
+        Full width of the view cone in degrees; a sheep is in it when the angle between the
+        heading and ``x_i - dog`` is at most half of it. None (or 360) for all around.
+
+    Returns
+    -------
+    ndarray of bool, shape (n_episodes, n_dogs, n_sheep)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> sheep = np.array([[[10.0, 0.0], [-10.0, 0.0], [30.0, 0.0]]])
+    >>> dogs, east = np.zeros((1, 1, 2)), np.array([[[1.0, 0.0]]])
+    >>> sight(sheep, dogs, east, radius=20.0)[0, 0]
+    array([ True,  True, False])
+    >>> sight(sheep, dogs, east, radius=20.0, view_angle=180.0)[0, 0]
+    array([ True, False, False])
+    """
+    offset = sheep[:, None, :, :] - dogs[:, :, None, :]
+    d2 = np.einsum("bdnk,bdnk->bdn", offset, offset)
+    seen = np.ones(d2.shape, dtype=bool) if radius is None else d2 < float(radius) ** 2
+    if view_angle is not None and view_angle < 360.0:
+        if dog_headings is None:
+            raise ValueError("a view cone needs the dogs' headings (dog_headings), got None")
+        along = np.einsum("bdnk,bdk->bdn", offset, dog_headings)
+        cos_half = math.cos(math.radians(0.5 * float(view_angle)))
+        seen &= (along >= cos_half * np.sqrt(d2)) | (d2 == 0.0)
+    return seen
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What each dog makes of the sheep it sees (one row per episode, or per episode and dog).
+
+    Attributes
+    ----------
+    centre : ndarray of shape (n_rows, 2)
+        The centre of mass of the sheep seen; the dog's own position where it sees none.
+    furthest : ndarray of shape (n_rows, 2)
+        The sheep seen furthest from that centre (the dog's position where it sees none).
+    furthest_distance : ndarray of shape (n_rows,)
+        Its distance from the centre (0 where the dog sees none).
+    nearest_distance : ndarray of shape (n_rows,)
+        Distance from the dog to the nearest sheep it sees (inf where none).
+    count : ndarray of int, shape (n_rows,)
+        How many sheep it sees.
+    """
+
+    centre: EpisodeVectors
+    furthest: EpisodeVectors
+    furthest_distance: FloatArray
+    nearest_distance: FloatArray
+    count: np.ndarray
+
+
+def perceive(sheep: FlockArray, dog: EpisodeVectors, visible: BoolArray) -> Perception:
+    """Centre, furthest sheep and nearest distance of the sheep each row's dog sees.
+
+    Parameters
+    ----------
+    sheep : ndarray of shape (n_rows, n_sheep, 2)
+    dog : ndarray of shape (n_rows, 2)
+    visible : ndarray of bool, shape (n_rows, n_sheep)
+
+    Returns
+    -------
+    Perception
+    """
+    count = visible.sum(axis=1)
+    weights = visible.astype(float)
+    total = np.einsum("bn,bnk->bk", weights, sheep)
+    seen_any = count > 0
+    centre = np.where(seen_any[:, None], total / np.maximum(count, 1)[:, None], dog)
+    offset = sheep - centre[:, None, :]
+    distance = np.where(visible, np.sqrt(np.einsum("bnk,bnk->bn", offset, offset)), -1.0)
+    index = np.argmax(distance, axis=1)
+    rows = np.arange(sheep.shape[0])
+    furthest = np.where(seen_any[:, None], sheep[rows, index], dog)
+    furthest_distance = np.where(seen_any, distance[rows, index], 0.0)
+    to_dog = sheep - dog[:, None, :]
+    near = np.where(visible, np.einsum("bnk,bnk->bn", to_dog, to_dog), np.inf)
+    return Perception(centre, furthest, furthest_distance, np.sqrt(near.min(axis=1)), count)
+
+
 def heuristic_targets(
     furthest: EpisodeVectors,
     furthest_distance: FloatArray,
@@ -136,12 +237,18 @@ class DogCommand:
         have no phase.
     target : ndarray of shape (n_episodes, 2) or None
         The heuristic's target point.
+    searching : ndarray of bool, shape (n_episodes,) or None
+        With limited vision: the dog sees no sheep and searches.
+
+    With several dogs every array has a dog axis after the episode axis: displacements and
+    directions of shape (n_episodes, n_dogs, 2), phases of shape (n_episodes, n_dogs).
     """
 
     displacement: EpisodeVectors
     direction: EpisodeVectors
     collecting: BoolArray | None = None
     target: EpisodeVectors | None = None
+    searching: BoolArray | None = None
 
 
 class HerdView(Protocol):
@@ -229,48 +336,116 @@ class HeuristicDog:
         return f"HeuristicDog({', '.join(shown)})"
 
     def move(
-        self, sheep: FlockArray, dog: EpisodeVectors, goal: EpisodeVectors, *, r_a: float, dog_speed: float
+        self,
+        sheep: FlockArray,
+        dog: EpisodeVectors,
+        goal: EpisodeVectors,
+        *,
+        r_a: float,
+        dog_speed: float,
+        visible: BoolArray | None = None,
+        search: EpisodeVectors | None = None,
+        orbit: float = 10.0,
     ) -> DogCommand:
         """The heuristic's move in every episode, from positions.
 
         Parameters
         ----------
         sheep : ndarray of shape (n_episodes, n_sheep, 2)
-        dog : ndarray of shape (n_episodes, 2)
+        dog : ndarray of shape (n_episodes, 2) or (n_episodes, n_dogs, 2)
+            With several dogs, each runs the heuristic on its own (the naive strategy).
         goal : ndarray of shape (n_episodes, 2) or (2,)
         r_a : float
             The sheep's interaction distance (sets f_N, the target points and the stop distance).
         dog_speed : float
             The speed used when this dog's ``speed`` is None.
+        visible : ndarray of bool, shape (n_episodes, n_sheep) or (n_episodes, n_dogs, n_sheep), optional
+            The sheep each dog sees (:func:`sight`); None: all. The centre, the furthest sheep,
+            N (in f_N and the driving offset) and the stop rule are then those of the sheep
+            seen. A dog that sees none searches: it heads for ``search``, and within ``orbit``
+            of it walks round it (anticlockwise).
+        search : ndarray of shape (n_episodes, 2) or (2,), optional
+            Where a dog that sees no sheep looks for them (default: where it stands).
+        orbit : float, default 10.0
+            Radius of the search round ``search``.
 
         Returns
         -------
         DogCommand
             With the phase (``collecting``) and the target point of every episode.
         """
+        sheep = np.asarray(sheep, dtype=float)
+        dog = np.asarray(dog, dtype=float)
+        if dog.ndim == 3:
+            n, k = dog.shape[:2]
+            rows = lambda a: None if a is None else np.repeat(np.broadcast_to(a, (n, *np.shape(a)[-1:])), k, axis=0)
+            command = self.move(
+                np.repeat(sheep, k, axis=0), dog.reshape(n * k, 2), rows(np.asarray(goal, dtype=float)),
+                r_a=r_a, dog_speed=dog_speed,
+                visible=None if visible is None else np.asarray(visible).reshape(n * k, -1),
+                search=rows(None if search is None else np.asarray(search, dtype=float)), orbit=orbit,
+            )
+            return DogCommand(*(None if a is None else a.reshape(n, k, *a.shape[1:]) for a in (
+                command.displacement, command.direction, command.collecting, command.target, command.searching)))
         speed = float(dog_speed) if self.speed is None else float(self.speed)
         driving = speed if self.driving_speed is None else float(self.driving_speed)
         stop = 3.0 * r_a if self.stop_distance is None else float(self.stop_distance)
 
-        centre = centre_of_mass(sheep)
-        index, furthest_distance = furthest_sheep(sheep, centre)
-        furthest = sheep[np.arange(sheep.shape[0]), index]
-        target, collecting = heuristic_targets(furthest, furthest_distance, centre, goal, sheep.shape[1], r_a)
+        if visible is None:
+            centre = centre_of_mass(sheep)
+            index, furthest_distance = furthest_sheep(sheep, centre)
+            furthest = sheep[np.arange(sheep.shape[0]), index]
+            target, collecting = heuristic_targets(furthest, furthest_distance, centre, goal, sheep.shape[1], r_a)
+            nearest = nearest_sheep_distance(sheep, dog)
+            searching = None
+        else:
+            seen = perceive(sheep, dog, np.asarray(visible, dtype=bool))
+            count = seen.count.astype(float)
+            collecting = (seen.furthest_distance > r_a * count ** (2.0 / 3.0)) & (seen.count > 0)
+            collect_point = seen.furthest + r_a * unit_vectors(seen.furthest - seen.centre)
+            drive_point = seen.centre + (r_a * np.sqrt(count))[:, None] * unit_vectors(seen.centre - goal)
+            target = np.where(collecting[:, None], collect_point, drive_point)
+            searching = seen.count == 0
+            if searching.any():
+                look = dog if search is None else np.broadcast_to(np.asarray(search, dtype=float), dog.shape)
+                away = dog - look
+                radius = np.sqrt(np.einsum("bk,bk->b", away, away))
+                tangent = unit_vectors(np.stack([-away[:, 1], away[:, 0]], axis=1), radius)
+                tangent[radius == 0.0] = (1.0, 0.0)
+                round_point = dog + speed * tangent
+                search_point = np.where((radius > orbit)[:, None], look, round_point)
+                target = np.where(searching[:, None], search_point, target)
+            nearest = seen.nearest_distance
         offset = target - dog
         distance = np.sqrt(np.einsum("bk,bk->b", offset, offset))
         direction = unit_vectors(offset, distance)
         step = np.minimum(np.where(collecting, speed, driving), distance)
-        step = np.where(nearest_sheep_distance(sheep, dog) < stop, 0.0, step)
-        return DogCommand(direction * step[:, None], direction, collecting, target)
+        if searching is not None:
+            step = np.where(searching, np.minimum(speed, distance), step)
+        step = np.where(nearest < stop, 0.0, step)
+        return DogCommand(direction * step[:, None], direction, collecting, target, searching)
 
     def command(self, state: HerdView) -> DogCommand:
         """The heuristic's move for every episode of ``state`` (a :class:`dogsim.env.HerdingState`).
 
-        :meth:`move` on the state's sheep, dog and goal, with its configuration's ``r_a`` and
-        ``dog_speed``.
+        :meth:`move` on the state's sheep, dogs and goal, with its configuration's ``r_a`` and
+        ``dog_speed``. With several dogs every dog runs the heuristic on its own (the naive
+        strategy); with limited vision each uses the sheep it sees (``state.visible``) and
+        searches round the centre of the flock's start square, within the vision radius of it.
         """
         config = state.config
-        return self.move(state.sheep, state.dog, state.goal, r_a=config.flock.r_a, dog_speed=config.dog_speed)
+        visible = getattr(state, "visible", None)
+        dogs = getattr(state, "dogs", None)
+        if visible is None and (dogs is None or dogs.shape[1] == 1):
+            return self.move(state.sheep, state.dog, state.goal, r_a=config.flock.r_a, dog_speed=config.dog_speed)
+        one = dogs.shape[1] == 1
+        low, high = config.flock.start_square(state.sheep.shape[1])
+        return self.move(
+            state.sheep, dogs[:, 0] if one else dogs, state.goal, r_a=config.flock.r_a, dog_speed=config.dog_speed,
+            visible=None if visible is None else (visible[:, 0] if one else visible),
+            search=np.full(2, 0.5 * (low + high)),
+            orbit=config.vision_radius if config.vision_radius is not None else 10.0,
+        )
 
     __call__ = command
 
@@ -284,4 +459,7 @@ __all__ = [
     "heuristic_targets",
     "is_collecting",
     "nearest_sheep_distance",
+    "perceive",
+    "Perception",
+    "sight",
 ]

@@ -34,7 +34,7 @@ _PUBLIC: dict[str, str] = {
     "forcefit.geometry": "Scene Geometry ArrayGeometry NoSymbolicForm zone_gate",
     "forcefit.terms": "ForceTerm force_term Inertia HerderRepulsion DogRepulsion NeighbourRepulsion "
     "StrombomRepulsion NeighbourAttraction Synchronisation CentreAttraction",
-    "forcefit.arena": "Arena CircularWall RectangularWall estimate_arena minimum_enclosing_circle "
+    "forcefit.arena": "Arena CircularObstacle CircularWall RectangularWall estimate_arena minimum_enclosing_circle "
     "plot_arena",
     "forcefit.library": "ForceLibrary DesignMatrix harem sheep",
     "forcefit.kernels": "Kernel KernelColumn KernelRegression KernelFit fit_kernels kernel_library "

@@ -37,6 +37,7 @@ Shape = Literal["auto", "circle", "rectangle"]
 
 __all__ = [
     "Arena",
+    "CircularObstacle",
     "CircularWall",
     "RectangularWall",
     "estimate_arena",
@@ -210,6 +211,76 @@ class RectangularWall(ForceTerm):
             top = top * g.maximum(0.0, heading.y)
         push = g.vector(left - right, bottom - top)
         return push / g.maximum(1.0, g.norm(push))
+
+
+class CircularObstacle(ForceTerm):
+    """Away from a round obstacle (a tree, a pond, a pen) for an animal within ``distance`` of it.
+
+    The outward normal ``unit(x_i - centre)``, weighted by :func:`~forcefit.terms.zone_gate` of
+    the distance from the obstacle's edge, ``|x_i - centre| - obstacle_radius`` (1 closer than
+    ``distance``, also inside the obstacle; 0 beyond), and with ``approach`` by ``max(0, -cos)``
+    of the angle between the previous heading and the outward normal, as for the walls. Length
+    at most 1; 0 away from the obstacle.
+
+    Parameters
+    ----------
+    centre_x, centre_y : float, default 0.0
+        Centre of the obstacle.
+    obstacle_radius : float, default 5.0
+        Its radius (positive).
+    distance : float, default 1.0
+        Width of the zone around it (positive): the term's radius parameter.
+    width : float, default 0.0
+        Soft edge of the zone; 0 is a hard edge.
+    approach : bool, default False
+        Weight the push by how directly the animal heads at the obstacle.
+    name : str, optional
+        Default ``"obstacle"``.
+
+    Examples
+    --------
+    A post of radius 2 at the origin; an animal 2.5 from its centre is pushed straight out, one
+    10 away is not:
+
+    >>> import numpy as np
+    >>> from forcefit.arena import CircularObstacle
+    >>> from forcefit.terms import Scene
+    >>> scene = Scene(np.array([[[2.5, 0.0], [0.0, 10.0]]]))
+    >>> CircularObstacle(obstacle_radius=2.0, distance=1.0)(scene)[0]
+    array([[1., 0.],
+           [0., 0.]])
+    """
+
+    default_name = "obstacle"
+    radius_params = ("distance",)
+
+    def __init__(
+        self,
+        centre_x: float = 0.0,
+        centre_y: float = 0.0,
+        obstacle_radius: float = 5.0,
+        distance: float = 1.0,
+        width: float = 0.0,
+        approach: bool = False,
+        *,
+        name: str | None = None,
+    ) -> None:
+        self._set_parameters(locals())
+
+    def _validate(self) -> None:
+        finite_number(self.centre_x, "CircularObstacle centre_x")
+        finite_number(self.centre_y, "CircularObstacle centre_y")
+        positive_number(self.obstacle_radius, "CircularObstacle obstacle_radius")
+        _check_wall(self)
+
+    def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
+        offset = g.positions - (float(self.centre_x), float(self.centre_y))
+        outward = g.unit(offset)
+        weight = g.gate(g.norm(offset) - float(self.obstacle_radius), p.distance, float(self.width))
+        if self.approach:
+            heading = g.unit(g.previous_velocity)
+            weight = weight * g.maximum(0.0, -g.dot(heading, outward))
+        return weight * outward
 
 
 # -- the arena ------------------------------------------------------------------------------------

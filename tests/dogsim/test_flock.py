@@ -220,7 +220,7 @@ def test_bad_arrays_are_refused_by_name():
         flock.step(bad, headings, dog, noise, graze)
     with pytest.raises(ValueError, match=r"positions must have shape \(n_episodes, n_sheep, 2\), got \(3, 2\)"):
         flock.step(positions[0], headings, dog, noise, graze)
-    with pytest.raises(ValueError, match=r"dog must have shape \(2, 2\), got \(2,\)"):
+    with pytest.raises(ValueError, match=r"dog must have shape \(2, 2\) or \(2, n_dogs, 2\), got \(2,\)"):
         flock.step(positions, headings, dog[0], noise, graze)
     with pytest.raises(ValueError, match=r"graze must be a boolean array of shape \(2, 3\)"):
         flock.step(positions, headings, dog, noise, np.zeros((2, 3)))
