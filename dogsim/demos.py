@@ -238,8 +238,8 @@ class SnappedExpert:
     def command(self, state: HerdingState) -> DogCommand:
         """The expert's direction snapped, at the dog's speed, for every episode of ``state``."""
         own = self.expert.command(state)
-        direction = ACTION_VECTORS[snap_to_action(own.direction)]
-        return DogCommand(state.config.dog_speed * direction, direction, own.collecting, own.target)
+        actions = snap_to_action(own.direction)
+        return DogCommand(state.config.action_displacements[actions], ACTION_VECTORS[actions], own.collecting, own.target)
 
 
 class _Remembered:

@@ -30,7 +30,10 @@ direction (times 2 pi), column 1 its grazing draw (a grazing step when below p);
 sheep per step whatever the number of dogs. The dogs' first headings point at the centre of the
 start square (no draw). Draws are made in blocks of many
 steps; a block is the same numbers as the steps drawn one at a time, so the block length never
-changes a trajectory.
+changes a trajectory. Under a configuration with ``start_spread`` the flock is drawn by
+:func:`scattered_flock` (its centre, the sheep, the headings); with ``dog_start_distance`` each
+dog's start is one angle, ``uniform(0, 2 pi, n_dogs)``; with ``goal_spread`` the episode's goal,
+``uniform(-goal_spread, goal_spread, 2)`` about ``goal``, follows the dogs' starts.
 """
 
 from __future__ import annotations
@@ -75,8 +78,10 @@ from dogsim.shepherd import (
 )
 from forcefit.neighbours import unit_vectors
 from forcefit.validation import (
+    finite_number,
     is_integer,
     non_negative_int,
+    non_negative_number,
     number,
     one_of,
     optional,
@@ -165,6 +170,36 @@ class HerdingConfig:
         view cone about the dog's heading.
     sheep_terms : sequence of dogsim.flock.FlockTerm, default ()
         More forces on the sheep, appended to Strömbom's (``StrombomFlock(extra_terms=...)``).
+    field_origin : float, default 0.0
+        The field is the square [field_origin, field_origin + flock.field_size]^2.
+    start_spread : float or None, default None
+        None: the sheep start uniformly in the flock's start square
+        (:meth:`dogsim.flock.FlockParams.start_square`). A number s: the flock's centre is drawn
+        uniformly in the field and every sheep uniformly in the square of half-width s around it.
+    goal_spread : float, default 0.0
+        Each episode's goal is drawn uniformly in the square of half-width ``goal_spread``
+        around ``goal`` (0: every episode's goal is ``goal``).
+    dog_start_distance : float or None, default None
+        None: the dogs start uniformly in the field. A number d: each dog starts d from the
+        flock's centre at a uniformly random angle (from the drawn centre of the start square
+        with ``start_spread``, else from the sheep's centre of mass).
+    action_repeat : int, default 1
+        Simulator steps per decision: a controller or policy is asked every ``action_repeat``
+        steps and its move is repeated until the next decision (``max_steps`` counts simulator
+        steps; :attr:`decision_limit` the decisions).
+    diagonal_step : float or None, default None
+        Length along each axis of a diagonal action's move; None: ``dog_speed / sqrt(2)``
+        (every action moves ``dog_speed``).
+    max_goal_distance : float or None, default None
+        An episode fails as soon as the flock's centre is this far or further from the goal.
+    max_spread : float or None, default None
+        An episode fails as soon as the sheep's mean distance from their centre reaches this.
+
+    Notes
+    -----
+    :meth:`thesis_chapter3` is the setup of the thesis's chapter 3 experiments (the
+    shepherd_gym environment); the defaults are chapter 2's task, as the rest of the toolkit
+    has it.
 
     Examples
     --------
@@ -187,6 +222,14 @@ class HerdingConfig:
     vision_radius: float | None = None
     view_angle: float | None = None
     sheep_terms: tuple[FlockTerm, ...] = ()
+    field_origin: float = 0.0
+    start_spread: float | None = None
+    goal_spread: float = 0.0
+    dog_start_distance: float | None = None
+    action_repeat: int = 1
+    diagonal_step: float | None = None
+    max_goal_distance: float | None = None
+    max_spread: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.flock, FlockParams):
@@ -196,10 +239,20 @@ class HerdingConfig:
             raise ValueError(f"goal must be a pair of numbers (x, y), got {self.goal!r}")
         if not np.isfinite(goal).all():
             raise ValueError(f"goal must be finite, got {self.goal!r}")
+        object.__setattr__(self, "field_origin", finite_number(self.field_origin, "field_origin"))
+        object.__setattr__(self, "goal_spread", non_negative_number(self.goal_spread, "goal_spread"))
         size = self.flock.field_size
-        if not ((goal >= 0.0) & (goal <= size)).all():
+        low, high = self.field_origin, self.field_origin + size
+        if not ((goal - self.goal_spread >= low) & (goal + self.goal_spread <= high)).all():
+            where = f"({goal[0]:g}, {goal[1]:g})" + (f" +- {self.goal_spread:g}" if self.goal_spread else "")
+            raise ValueError(f"goal must lie in the field [{low:g}, {high}]^2, got {where}")
+        object.__setattr__(self, "action_repeat", positive_int(self.action_repeat, "action_repeat"))
+        for name in ("start_spread", "dog_start_distance", "diagonal_step", "max_goal_distance", "max_spread"):
+            object.__setattr__(self, name, optional(positive_number)(getattr(self, name), name))
+        if self.start_spread is not None and 2.0 * self.start_spread > size:
             raise ValueError(
-                f"goal must lie in the field [0, {size}]^2, got ({goal[0]:g}, {goal[1]:g})"
+                f"start_spread must be at most half the field's side ({size / 2:g}) so that the start "
+                f"area fits in the field, got {self.start_spread:g}"
             )
         object.__setattr__(self, "goal", (float(goal[0]), float(goal[1])))
         object.__setattr__(self, "goal_radius", positive_number(self.goal_radius, "goal_radius"))
@@ -219,6 +272,76 @@ class HerdingConfig:
             if not isinstance(t, FlockTerm):
                 raise TypeError(f"sheep_terms[{k}] must be a dogsim.flock.FlockTerm, got {type(t).__name__}")
         object.__setattr__(self, "sheep_terms", terms)
+
+    @classmethod
+    def thesis_chapter3(cls, **changes: Any) -> HerdingConfig:
+        """The setup of the thesis's chapter 3 experiments: the shepherd_gym environment.
+
+        Section 3.3 says the sheep and the dog start "uniformly in the field"; the thesis's
+        public environment (shepherd_gym, N. Koganti 2019), which matches chapter 3 point for
+        point, starts them as follows, and this preset reproduces it:
+
+        * the field is [-200, 200]^2; the flock's centre is uniform in it and every sheep uniform
+          in the square of +-50 around that centre;
+        * the goal is uniform in [-10, 10]^2; success when the flock's centre is within 1.0 of it;
+        * the dog starts 60 from the flock's centre at a uniformly random angle;
+        * every action lasts 3 simulator steps; the dog moves 1.5 per step along an axis and
+          1.225 (sqrt(1.5)) along each axis on a diagonal; at most 500 actions (1,500 steps);
+        * failure as soon as the centre is 400 from the goal or the sheep's mean distance from
+          their centre reaches 100;
+        * the sheep's weights are Strömbom's (h 0.5, c 1.05, rho_a 2, rho_s 1, e 0.3, r_a 2) with
+          r_s = 70 and no grazing: every sheep steps 1 every step (``p = 1``), attraction to the
+          centre and repulsion from the dog only within r_s.
+
+        Its expert is the heuristic snapped to the eight actions at 1.5 in both phases, with no
+        stop rule (:class:`dogsim.demos.SnappedExpert`, the demonstrations' default).
+
+        Parameters
+        ----------
+        **changes
+            Fields to change (as :meth:`replace`).
+
+        Examples
+        --------
+        >>> config = HerdingConfig.thesis_chapter3()
+        >>> config.field_origin, config.flock.field_size, config.action_repeat, config.max_steps
+        (-200.0, 400.0, 3, 1500)
+        """
+        base = cls(
+            flock=FlockParams(field_size=400.0, r_s=70.0, p=1.0),
+            goal=(0.0, 0.0),
+            goal_radius=1.0,
+            max_steps=1500,
+            dog_speed=1.5,
+            field_origin=-200.0,
+            start_spread=50.0,
+            goal_spread=10.0,
+            dog_start_distance=60.0,
+            action_repeat=3,
+            diagonal_step=math.sqrt(1.5),
+            max_goal_distance=400.0,
+            max_spread=100.0,
+        )
+        return base.replace(**changes) if changes else base
+
+    @classmethod
+    def named(cls, setup: str) -> HerdingConfig:
+        """The configuration of a named setup (:data:`SETUPS`): ``"chapter2"`` (the defaults) or ``"chapter3"``."""
+        one_of(SETUPS)(setup, "setup")
+        return cls() if setup == "chapter2" else cls.thesis_chapter3()
+
+    @property
+    def action_displacements(self) -> FloatArray:
+        """The dog's move under each of the eight actions, shape (8, 2)."""
+        moves = self.dog_speed * np.asarray(ACTION_VECTORS)
+        if self.diagonal_step is not None:
+            moves[1::2] = self.diagonal_step * np.sign(ACTION_VECTORS[1::2])
+        return moves
+
+    @property
+    def decision_limit(self) -> int:
+        """Decisions (env actions) an episode may take: ``ceil(max_steps / action_repeat)``."""
+        return -(-self.max_steps // self.action_repeat)
 
     @property
     def dog_separation(self) -> float:
@@ -248,9 +371,9 @@ class HerdingConfig:
     def to_dict(self) -> dict[str, Any]:
         """All parameters, JSON-ready.
 
-        ``n_dogs``, ``vision_radius``, ``view_angle`` and ``sheep_terms`` are listed when they
-        differ from their defaults (one dog, full vision, no extra terms), so that the thesis's
-        tasks read as before.
+        ``n_dogs``, ``vision_radius``, ``view_angle``, ``sheep_terms`` and the fields of the
+        chapter 3 setup are listed when they differ from their defaults (one dog, full vision, no
+        extra terms, chapter 2's task), so that the thesis's tasks read as before.
         """
         out: dict[str, Any] = {
             "flock": self.flock.to_dict(),
@@ -267,7 +390,21 @@ class HerdingConfig:
             out["view_angle"] = self.view_angle
         if self.sheep_terms:
             out["sheep_terms"] = [t.to_dict() for t in self.sheep_terms]
+        for name in _SETUP_FIELDS:
+            if getattr(self, name) != _SETUP_DEFAULTS[name]:
+                out[name] = getattr(self, name)
         return out
+
+
+#: the named setups of :meth:`HerdingConfig.named` (``--setup`` on the command lines)
+SETUPS = ("chapter2", "chapter3")
+#: the fields of the chapter 3 setup; :meth:`HerdingConfig.to_dict` lists them only when they
+#: differ from their defaults, so that the chapter 2 task reads as before
+_SETUP_FIELDS = (
+    "field_origin", "start_spread", "goal_spread", "dog_start_distance", "action_repeat",
+    "diagonal_step", "max_goal_distance", "max_spread",
+)
+_SETUP_DEFAULTS = {f.name: f.default for f in dataclasses.fields(HerdingConfig) if f.name in _SETUP_FIELDS}
 
 
 def _is_pair(value: object) -> bool:
@@ -313,6 +450,9 @@ class HerdingState:
     dog_headings : ndarray of shape (n_episodes, n_dogs, 2), optional
         The direction of each dog's last move (what its view cone looks along); when not given,
         towards the centre of the flock's start square.
+    goals : ndarray of shape (n_episodes, 2), optional
+        Each episode's goal when the configuration draws one per episode (``goal_spread``);
+        None: ``config.goal`` for every episode (read :attr:`goal` either way).
     """
 
     sheep: FlockArray
@@ -324,6 +464,7 @@ class HerdingState:
     episode_ids: IntArray
     config: HerdingConfig
     dog_headings: FlockArray | None = None
+    goals: EpisodeVectors | None = None
 
     def __post_init__(self) -> None:
         dogs = np.asarray(self.dogs, dtype=float)
@@ -444,7 +585,9 @@ class HerdingState:
 
     @cached_property
     def goal(self) -> EpisodeVectors:
-        """The goal, repeated per episode, shape (n_episodes, 2)."""
+        """Each episode's goal, shape (n_episodes, 2)."""
+        if self.goals is not None:
+            return self.goals
         return np.broadcast_to(np.asarray(self.config.goal), (self.n_episodes, 2))
 
     @cached_property
@@ -487,6 +630,7 @@ class HerdingState:
             self.episode_ids[rows],
             self.config,
             self.dog_headings[rows],
+            None if self.goals is None else self.goals[rows],
         )
 
 
@@ -556,9 +700,9 @@ def observe(state: HerdingState, dog: int | None = None) -> Observations:
         centre = seen.centre.reshape(n, m, 2)
         furthest = seen.furthest.reshape(n, m, 2)
         far = seen.furthest_distance.reshape(n, m)
-    offset = centre - np.asarray(state.config.goal)
+    goal = np.broadcast_to(np.asarray(state.config.goal) if state.goals is None else state.goals[:, None], (n, m, 2))
+    offset = centre - goal
     goal_distance = np.sqrt(np.einsum("bdk,bdk->bd", offset, offset))
-    goal = np.broadcast_to(np.asarray(state.config.goal), (n, m, 2))
     out = np.concatenate([centre, furthest, goal, dogs, far[..., None], goal_distance[..., None]], axis=2)
     return out[:, 0] if (dog is not None or k == 1) else out
 
@@ -630,11 +774,26 @@ class HerdingSimulation:
         sheep = np.empty((n, self.n_sheep, 2))
         headings = np.empty((n, self.n_sheep, 2))
         dogs = np.empty((n, k, 2))
+        config = self.config
+        goals = np.empty((n, 2)) if config.goal_spread else None
         for e, rng in enumerate(self.rngs):
-            sheep[e], headings[e] = initial_flock(rng, self.n_sheep, self.config.flock)
-            dogs[e] = _place_dogs(rng, self.config)
+            if config.start_spread is None:
+                sheep[e], headings[e] = initial_flock(rng, self.n_sheep, config.flock)
+                middle = None
+            else:
+                low, high = config.field_origin, config.field_origin + config.flock.field_size
+                sheep[e], headings[e], middle = scattered_flock(rng, self.n_sheep, low, high, config.start_spread)
+            if config.dog_start_distance is None:
+                dogs[e] = _place_dogs(rng, config)
+            else:  # around the drawn centre of the start square, as shepherd_gym places its dog
+                angle = rng.uniform(0.0, 2.0 * math.pi, size=k)
+                around = sheep[e].mean(axis=0) if middle is None else middle
+                dogs[e] = around + config.dog_start_distance * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+            if goals is not None:
+                goals[e] = np.asarray(config.goal) + rng.uniform(-config.goal_spread, config.goal_spread, size=2)
         zeros = np.zeros(n, dtype=bool)
-        self.state = HerdingState(sheep, headings, dogs, np.zeros(n, np.intp), zeros, zeros.copy(), ids, self.config)
+        self.state = HerdingState(sheep, headings, dogs, np.zeros(n, np.intp), zeros, zeros.copy(), ids, self.config,
+                                  goals=goals)
         self._block_steps = int(
             max(1, min(_MAX_BLOCK_STEPS, _BLOCK_NUMBERS // max(1, n * self.n_sheep * 2)))
         )
@@ -701,12 +860,19 @@ class HerdingSimulation:
             )
         self._clock += 1
         steps = state.steps + running
+        config = self.config
         centre = centre_of_mass(sheep)
-        offset = centre - np.asarray(self.config.goal)
+        offset = centre - (np.asarray(config.goal) if state.goals is None else state.goals)
         goal_distance = np.sqrt(np.einsum("bk,bk->b", offset, offset))
-        success = state.success | (running & (goal_distance < self.config.goal_radius))
-        done = success | (steps >= self.config.max_steps)
-        new = HerdingState(sheep, headings, dogs, steps, success, done, state.episode_ids, self.config, dog_headings)
+        success = state.success | (running & (goal_distance < config.goal_radius))
+        done = success | (steps >= config.max_steps)
+        if config.max_goal_distance is not None:  # the chapter 3 setup's failures
+            done |= running & (goal_distance >= config.max_goal_distance)
+        if config.max_spread is not None:
+            spread = np.sqrt(((sheep - centre[:, None, :]) ** 2).sum(axis=-1)).mean(axis=-1)
+            done |= running & (spread >= config.max_spread)
+        new = HerdingState(sheep, headings, dogs, steps, success, done, state.episode_ids, config, dog_headings,
+                           state.goals)
         new.__dict__["centre"] = centre  # the cached properties, already computed
         new.__dict__["goal_distance"] = goal_distance
         self.state = new
@@ -715,26 +881,56 @@ class HerdingSimulation:
 
 def _place_dogs(rng: np.random.Generator, config: HerdingConfig) -> FlockArray:
     """One episode's dogs' starts, shape (n_dogs, 2) (the draws of the module docstring)."""
-    size = config.flock.field_size
+    low, high = config.field_origin, config.field_origin + config.flock.field_size
     if config.n_dogs == 1:
-        return rng.uniform(0.0, size, size=2)[None, :]
-    dogs = rng.uniform(0.0, size, size=(config.n_dogs, 2))
+        return rng.uniform(low, high, size=2)[None, :]
+    dogs = rng.uniform(low, high, size=(config.n_dogs, 2))
     gap2 = config.dog_separation**2
     for j in range(1, config.n_dogs):  # at most a few hundred dogs, once per episode
         while (((dogs[:j] - dogs[j]) ** 2).sum(axis=1) < gap2).any():
-            dogs[j] = rng.uniform(0.0, size, size=2)
+            dogs[j] = rng.uniform(low, high, size=2)
     return dogs
+
+
+def scattered_flock(
+    rng: np.random.Generator, n_sheep: int, low: float, high: float, spread: float
+) -> tuple[FlockArray, FlockArray, np.ndarray]:
+    """One episode's starting flock under :attr:`HerdingConfig.start_spread`.
+
+    The centre uniform in [low, high]^2, each sheep uniform in the square of half-width
+    ``spread`` around it, then the headings as uniformly random unit vectors, in that order.
+
+    Returns
+    -------
+    positions, headings : ndarray of shape (n_sheep, 2)
+    centre : ndarray of shape (2,)
+        The drawn centre of the start square.
+    """
+    centre = rng.uniform(low, high, size=2)
+    positions = centre + rng.uniform(-spread, spread, size=(n_sheep, 2))
+    angle = rng.uniform(0.0, 2.0 * np.pi, size=n_sheep)
+    return positions, np.stack([np.cos(angle), np.sin(angle)], axis=-1), centre
 
 
 def _observation_bounds(config: HerdingConfig, n_sheep: int) -> tuple[FloatArray, FloatArray]:
     """Finite bounds that every observation of an episode of ``config`` lies within."""
     f = config.flock
-    start_low, start_high = f.start_square(n_sheep)
+    origin, size = config.field_origin, f.field_size
+    if config.start_spread is None:
+        start_low, start_high = f.start_square(n_sheep)
+        side = start_high - start_low
+    else:
+        start_low, start_high = origin - config.start_spread, origin + size + config.start_spread
+        side = 2.0 * config.start_spread
     reach_sheep = f.delta * config.max_steps
-    reach_dog = config.dog_speed * config.max_steps
-    low = min(start_low - reach_sheep, -reach_dog, 0.0)
-    high = max(start_high + reach_sheep, f.field_size + reach_dog)
-    spread = math.sqrt(2.0) * (start_high - start_low + 2.0 * reach_sheep)
+    reach_dog = max(config.dog_speed, math.sqrt(2.0) * (config.diagonal_step or 0.0)) * config.max_steps
+    dog_low, dog_high = origin, origin + size
+    if config.dog_start_distance is not None:
+        dog_low = min(dog_low, start_low - config.dog_start_distance)
+        dog_high = max(dog_high, start_high + config.dog_start_distance)
+    low = min(start_low - reach_sheep, dog_low - reach_dog, origin)
+    high = max(start_high + reach_sheep, dog_high + reach_dog, origin + size)
+    spread = math.sqrt(2.0) * (side + 2.0 * reach_sheep)
     span = math.sqrt(2.0) * (high - low)
     lows = np.array([low] * 8 + [0.0, 0.0])
     highs = np.array([high] * 8 + [spread, span])
@@ -768,8 +964,9 @@ class HerdingEnv(gymnasium.Env):
     flock approaches the goal; an episode's return is the distance gained).
 
     **Termination.** The episode terminates when the centre of mass comes closer than
-    ``goal_radius`` to the goal (``info["success"]``), and is truncated after ``max_steps``
-    steps. ``info`` also holds ``steps``, ``collecting`` (the state's phase), ``seed`` and
+    ``goal_radius`` to the goal (``info["success"]``) or fails (the configuration's
+    ``max_goal_distance`` or ``max_spread``), and is truncated after ``max_steps`` simulator
+    steps (an action lasts ``action_repeat`` of them). ``info`` also holds ``steps``, ``collecting`` (the state's phase), ``seed`` and
     ``episode``.
 
     **Seeding**, only through ``reset(seed=...)``: ``reset(seed=s)`` starts episode 0 of seed
@@ -875,11 +1072,12 @@ class HerdingEnv(gymnasium.Env):
         return observe(self.state)[0], self._info()
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Move the dog one step in direction ``action`` (0..7), then the sheep.
+        """Move the dog in direction ``action`` (0..7), then the sheep, ``config.action_repeat`` times.
 
         Returns the observation, the reward (the decrease of the centre-to-goal distance),
-        ``terminated`` (the flock's centre reached the goal), ``truncated`` (``max_steps``
-        reached) and the info dict.
+        ``terminated`` (the flock's centre reached the goal, or the episode failed under the
+        configuration's ``max_goal_distance`` or ``max_spread``), ``truncated`` (``max_steps``
+        simulator steps reached) and the info dict.
         """
         if self._simulation is None:
             raise RuntimeError("call reset() before step()")
@@ -888,11 +1086,15 @@ class HerdingEnv(gymnasium.Env):
         before = self.state
         if before.done[0]:
             raise RuntimeError("the episode has ended (terminated or truncated); call reset()")
-        displacement = self.config.dog_speed * ACTION_VECTORS[int(action)][None, :]
-        after = self._simulation.step(displacement)
-        self._trail.append(after.dog[0].copy())
+        displacement = self.config.action_displacements[int(action)][None, :]
+        for _ in range(self.config.action_repeat):
+            after = self._simulation.step(displacement)
+            self._trail.append(after.dog[0].copy())
+            if after.done[0]:
+                break
         reward = float(before.goal_distance[0] - after.goal_distance[0])
-        terminated = bool(after.success[0])
+        # a failure (the configuration's max_goal_distance or max_spread) ends the episode too
+        terminated = bool(after.success[0] or (after.done[0] and after.steps[0] < self.config.max_steps))
         truncated = bool(after.done[0] and not terminated)
         return observe(after)[0], reward, terminated, truncated, self._info()
 

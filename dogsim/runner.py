@@ -18,8 +18,8 @@ state defines ``observe(state) -> ndarray of shape (n_running, n_features)``; th
 (:class:`PolicyController`) calls it instead. Every step makes one call for all running
 episodes together.
 
-:func:`run` steps the episodes to the end (success or ``max_steps``), one controller call per
-step, and optionally records the trajectories (:class:`Recording`) and, for DAgger, the states
+:func:`run` steps the episodes to the end (success, failure or ``max_steps``), one controller
+call per decision (every step, or every ``config.action_repeat`` steps), and optionally records the trajectories (:class:`Recording`) and, for DAgger, the states
 visited labelled by another controller (``labeller=``, :class:`LabelledStates`): the learner
 drives, the heuristic says what it would have done.
 """
@@ -114,8 +114,7 @@ class PolicyController:
 
     def command(self, state: HerdingState) -> DogCommand:
         actions = self.act(state)
-        direction = ACTION_VECTORS[actions]
-        return DogCommand(state.config.dog_speed * direction, direction)
+        return DogCommand(state.config.action_displacements[actions], ACTION_VECTORS[actions])
 
 
 #: controllers by name: what :func:`as_controller` (and so :func:`run`) makes of a name
@@ -327,7 +326,18 @@ def run(
     if record:
         keep(state)
     t = 0
+    repeat = config.action_repeat
+    displacement = None
     while not state.done.all():
+        if repeat > 1 and t % repeat:
+            # between decisions (config.action_repeat): the last decision's move again
+            state = simulation.step(displacement)
+            t += 1
+            if record:
+                keep(state)
+            if progress is not None:
+                progress(t, int((~state.done).sum()))
+            continue
         running = ~state.done
         everyone = bool(running.all())
         rows = np.arange(n) if everyone else np.flatnonzero(running)

@@ -209,3 +209,122 @@ def test_local_attraction_option_reaches_the_flock():
     config = HerdingConfig(flock=FlockParams(n_neighbours=5), max_steps=5)
     result = run("heuristic", 12, n_episodes=2, seed=0, config=config)
     assert result.steps.tolist() == [5, 5]
+
+
+# -- the chapter 3 setup (shepherd_gym's environment), point by point -----------------------
+
+CH3 = HerdingConfig.thesis_chapter3()
+
+
+def test_chapter3_field_sheep_goal_and_limits():
+    assert (CH3.field_origin, CH3.flock.field_size) == (-200.0, 400.0)  # the field [-200, 200]^2
+    assert CH3.flock.r_s == 70.0 and CH3.flock.p == 1.0  # r_s 70, no grazing
+    f = CH3.flock
+    assert (f.h, f.c, f.rho_a, f.rho_s, f.e, f.r_a, f.delta) == (0.5, 1.05, 2.0, 1.0, 0.3, 2.0, 1.0)
+    assert CH3.goal_radius == 1.0 and CH3.max_steps == 1500 and CH3.action_repeat == 3
+    assert CH3.decision_limit == 500  # at most 500 actions
+    assert (CH3.max_goal_distance, CH3.max_spread) == (400.0, 100.0)
+    assert HerdingConfig.named("chapter3") == CH3 and HerdingConfig.named("chapter2") == HerdingConfig()
+    with pytest.raises(ValueError, match="setup must be one of"):
+        HerdingConfig.named("chapter4")
+
+
+def test_chapter3_actions_move_1_5_on_an_axis_and_1_225_per_axis_on_a_diagonal():
+    moves = CH3.action_displacements
+    np.testing.assert_allclose(np.abs(moves[0::2]).max(axis=1), 1.5)
+    np.testing.assert_allclose(np.abs(moves[1::2]), np.sqrt(1.5))  # 1.2247 per axis
+    np.testing.assert_allclose(np.sign(moves), np.sign(ACTION_VECTORS))
+    # the chapter 2 task's moves are dog_speed along the unit vectors, as before
+    np.testing.assert_array_equal(HerdingConfig().action_displacements, 1.5 * ACTION_VECTORS)
+
+
+def test_chapter3_starts_flock_centre_uniform_sheep_within_50_dog_60_away_goal_within_10():
+    from dogsim.env import episode_rng, scattered_flock
+
+    sim = HerdingSimulation(n_sheep=25, episodes=200, seed=3, config=CH3)
+    state = sim.state
+    for e in (0, 7, 199):  # the stream's order: centre, sheep, headings, dog's angle, goal
+        rng = episode_rng(3, e)
+        sheep, _, centre = scattered_flock(rng, 25, -200.0, 200.0, 50.0)
+        angle = rng.uniform(0.0, 2.0 * np.pi)
+        goal = rng.uniform(-10.0, 10.0, size=2)
+        np.testing.assert_array_equal(state.sheep[e], sheep)
+        np.testing.assert_allclose(state.dog[e], centre + 60.0 * np.array([np.cos(angle), np.sin(angle)]))
+        np.testing.assert_array_equal(state.goal[e], goal)
+    spans = state.sheep.max(axis=1) - state.sheep.min(axis=1)
+    assert (spans <= 100.0).all() and spans.mean() > 85.0  # uniform in a +-50 square
+    middles = (state.sheep.max(axis=1) + state.sheep.min(axis=1)) / 2
+    assert (np.abs(middles) <= 250.0).all() and middles.min() < -150.0 and middles.max() > 150.0
+    assert (np.abs(state.goal) <= 10.0).all() and np.unique(state.goal[:, 0]).size == 200
+    assert not state.done.any()
+
+
+def test_chapter3_every_sheep_steps_1_every_step():
+    sim = HerdingSimulation(n_sheep=10, episodes=4, seed=0, config=CH3)
+    before = sim.state.sheep
+    after = sim.step(np.zeros((4, 2))).sheep
+    np.testing.assert_allclose(np.linalg.norm(after - before, axis=-1), 1.0)
+
+
+def test_chapter3_failures_end_the_episode_without_success():
+    far = HerdingSimulation(n_sheep=5, episodes=3, seed=0, config=CH3.replace(max_goal_distance=1.0))
+    state = far.step(np.zeros((3, 2)))
+    assert state.done.all() and not state.success.any() and (state.steps == 1).all()
+    spread = HerdingSimulation(n_sheep=5, episodes=3, seed=0, config=CH3.replace(max_spread=1.0))
+    state = spread.step(np.zeros((3, 2)))
+    assert state.done.all() and not state.success.any()
+    env = HerdingEnv(n_sheep=5, config=CH3.replace(max_spread=1.0))
+    env.reset(seed=0)
+    _, _, terminated, truncated, info = env.step(0)
+    assert terminated and not truncated and not info["success"] and info["steps"] == 1
+
+
+def test_chapter3_each_action_lasts_three_steps_in_the_env_and_the_runner():
+    env = HerdingEnv(n_sheep=5, config=CH3)
+    env.reset(seed=1)
+    start = env.state.dog[0].copy()
+    _, _, _, _, info = env.step(1)  # NE
+    assert info["steps"] == 3
+    np.testing.assert_allclose(env.state.dog[0] - start, 3 * np.sqrt(1.5))
+    calls = []
+
+    def still_east(observations):
+        calls.append(len(observations))
+        return np.zeros(len(observations), dtype=int)
+
+    result = run(still_east, 5, 2, 0, config=CH3.replace(max_steps=30))
+    assert len(calls) == 10 and (result.steps == 30).all()
+
+
+def test_chapter3_expert_is_the_snapped_heuristic_at_1_5_without_stop_rule():
+    from dogsim.demos import SnappedExpert
+
+    # a sheep 1 m from the dog: the heuristic's stop rule holds, the snapped expert still moves
+    sheep = np.array([[[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]])
+    state = HerdingState.from_arrays(sheep, np.array([[0.0, -1.0]]), config=CH3)
+    command = SnappedExpert().command(state)
+    assert np.linalg.norm(command.displacement) > 1.4
+    assert any(np.allclose(command.displacement[0], m) for m in CH3.action_displacements)
+
+
+def test_chapter3_env_passes_check_env_and_stays_within_bounds():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(HerdingEnv(n_sheep=3, config=CH3.replace(max_steps=60)))
+    env = HerdingEnv(n_sheep=5, config=CH3.replace(max_steps=90))
+    observation, _ = env.reset(seed=2)
+    done = False
+    while not done:
+        assert env.observation_space.contains(observation)
+        observation, _, terminated, truncated, _ = env.step(2)
+        done = terminated or truncated
+
+
+def test_chapter3_bad_input_names_the_value():
+    with pytest.raises(ValueError, match=r"start_spread must be at most half the field.s side \(200\) .*, got 250"):
+        HerdingConfig.thesis_chapter3(start_spread=250.0)
+    with pytest.raises(ValueError, match=r"goal must lie in the field \[-200, 200.0\]\^2, got \(195, 0\) \+- 10"):
+        HerdingConfig.thesis_chapter3(goal=(195.0, 0.0))
+    with pytest.raises(ValueError, match="action_repeat must be a positive integer, got 0"):
+        HerdingConfig(action_repeat=0)
+    assert set(HerdingConfig().to_dict()) == {"flock", "goal", "goal_radius", "max_steps", "dog_speed"}
