@@ -67,6 +67,7 @@ nav:
           - forcefit.preprocess: api/forcefit/preprocess.md
           - forcefit.geometry: api/forcefit/geometry.md
           - forcefit.terms: api/forcefit/terms.md
+          - forcefit.herding: api/forcefit/herding.md
           - forcefit.arena: api/forcefit/arena.md
           - forcefit.neighbours: api/forcefit/neighbours.md
           - forcefit.library: api/forcefit/library.md
@@ -95,6 +96,7 @@ nav:
           - dogsim.bc: api/dogsim/bc.md
           - dogsim.policies: api/dogsim/policies.md
           - dogsim.datasets: api/dogsim/datasets.md
+          - dogsim.fitted: api/dogsim/fitted.md
           - dogsim.cli: api/dogsim/cli.md
       - studies: api/studies.md
 

@@ -13,6 +13,7 @@ behavioural cloning of the dog.
 :mod:`dogsim.bc`           the cloned dog (:class:`BCPolicy`, scikit-learn) and :func:`dagger`
 :mod:`dogsim.policies`     a dog by name or from a saved file (:func:`load_policy`)
 :mod:`dogsim.datasets`     simulated herding as forcefit trajectories
+:mod:`dogsim.fitted`       a dog moved by a fitted herder model (:class:`FittedDog`)
 :mod:`dogsim.cli`          the ``dogsim`` command (evaluate, simulate, train)
 =========================  ==============================================================
 
@@ -24,8 +25,8 @@ success rate  1.000  (95% Wilson interval 0.676-1.000; 8/8)
 median steps to goal  397  (successful episodes)
 time  ... s
 
-The modules import one way only, each from those before it: ``flock -> shepherd -> render ->
-env -> runner -> evaluate, encodings, datasets -> demos -> bc -> policies -> cli``. The sheep
+The modules import one way only, each from those before it: ``flock -> shepherd -> fitted, render
+-> env -> runner -> evaluate, encodings, datasets -> demos -> bc -> policies -> cli``. The sheep
 and the dog's rules take arrays, drawing takes arrays, and policy loading sits above the cloned
 dog, so that no module needs one that is built on it.
 
@@ -47,6 +48,7 @@ from dogsim.env import (
     snap_to_action,
 )
 from dogsim.evaluate import EvaluationResult, evaluate, wilson_interval
+from dogsim.fitted import FittedDog
 from dogsim.flock import FlockParams, StrombomFlock
 from dogsim.policies import load_policy
 from dogsim.runner import (
@@ -68,6 +70,7 @@ __all__ = [
     "OBSERVATION_NAMES",
     "DogCommand",
     "EvaluationResult",
+    "FittedDog",
     "FlockParams",
     "HerdingConfig",
     "HerdingEnv",

@@ -36,7 +36,8 @@ _PUBLIC: dict[str, str] = {
     "StrombomRepulsion NeighbourAttraction Synchronisation CentreAttraction",
     "forcefit.arena": "Arena CircularObstacle CircularWall RectangularWall estimate_arena minimum_enclosing_circle "
     "plot_arena",
-    "forcefit.library": "ForceLibrary DesignMatrix harem sheep",
+    "forcefit.herding": "HerderTerm Collect Drive Chase herder_scene",
+    "forcefit.library": "ForceLibrary DesignMatrix harem herder sheep",
     "forcefit.kernels": "Kernel KernelColumn KernelRegression KernelFit fit_kernels kernel_library "
     "kernel_zones plot_kernels",
     "forcefit.regressors": "NonNegativeLeastSquares NonNegativeRidge NonNegativeLasso "
@@ -49,7 +50,8 @@ _PUBLIC: dict[str, str] = {
     "forcefit.splitters": "ContiguousBlocks contiguous_blocks block_edges",
     "forcefit.search": "RadiusSearch BlockDesigns nested_cross_validation held_out_errors",
     "forcefit.nonlinear": "fit_radii RadiiFit radii_profile library_radii with_radii "
-    "match_trajectories TrajectoryMatch window_rmse rollout_errors",
+    "match_trajectories TrajectoryMatch window_rmse rollout_errors fit_herder HerderFit herder_phases "
+    "threshold_exponent",
     "forcefit.preprocess": "lowpass residual_cutoff fill_gaps complete_pieces correct_drift "
     "to_body_lengths moving_mask",
     "forcefit.datasets": "load_harem zebrafish_path",
@@ -63,6 +65,7 @@ _SUBMODULES = (
     "data",
     "datasets",
     "geometry",
+    "herding",
     "kernels",
     "library",
     "metrics",

@@ -3,6 +3,7 @@
 ::
 
     forcefit fit DATA.csv --library harem --grouping shared -o coefficients.csv
+    forcefit fit DATA.csv --library herder -o herder.csv   # the herder's rows, threshold row
     forcefit terms
     forcefit evaluate DATA.csv --coefficients coefficients.csv --library harem --json
 
@@ -27,7 +28,7 @@ import pandas as pd
 
 from forcefit.data import MissingDataWarning, TrajectorySet, read_csv
 from forcefit.data.reading import describe_reading
-from forcefit.library import PRESETS, ForceLibrary
+from forcefit.library import PRESETS, ForceLibrary, herder
 from forcefit.metrics import mean_directional_error
 from forcefit.model import ForceModel
 from forcefit.regressors import (
@@ -59,15 +60,53 @@ def make_regressor(name: str, alpha: float | None = None, l1_ratio: float = 0.5)
 
 
 def make_library(name: str, width: float = 0.0) -> ForceLibrary:
-    """A preset library by name; ``width`` > 0 gives the harem's zones soft edges."""
+    """A preset library by name; ``width`` > 0 gives the harem's zones (or the herder's switch)
+    soft edges."""
     if name not in PRESETS:
         raise ValueError(f"unknown library {name!r}; expected one of {sorted(PRESETS)}")
     number(0, kind="a non-negative number of body lengths")(width, "--width")
     if width > 0:
-        if name != "harem":
-            raise ValueError(f"--width applies to the harem library's zones, not to {name!r}")
+        if name not in ("harem", "herder"):
+            raise ValueError(
+                f"--width applies to the harem library's zones and the herder's switch, not to {name!r}"
+            )
         return PRESETS[name](width=width)
     return PRESETS[name]()
+
+
+def _parse_goal(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--goal must be X,Y (two numbers), got {text!r}") from None
+    return x, y
+
+
+def fit_herder_table(args: argparse.Namespace, data: TrajectorySet) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """``forcefit fit --library herder``: the herder's coefficients, threshold and offsets."""
+    from forcefit.nonlinear.herder import fit_herder  # casadi: loaded only when asked for
+
+    width = 1.0 if not args.width else float(args.width)
+    library = herder(switch=args.switch, goal=_parse_goal(args.goal), width=width)
+    fit = fit_herder(
+        data,
+        library,
+        args.grouping,
+        min_speed=args.min_speed,
+        min_displacement=args.min_displacement,
+    )
+    summary = {
+        "library": "herder",
+        "switch": args.switch,
+        "goal": args.goal,
+        "parameters": fit.parameters,
+        "switch_range": {k: list(v) for k, v in fit.switch.items()},
+        "status": fit.radii_fit.status,
+        "coefficients": fit.table.drop(columns=["identified"]).to_dict(orient="records"),
+    }
+    return fit.table, summary
 
 
 def load_data(path: str, *, fps: float | None, lowpass: float | None) -> TrajectorySet:
@@ -132,6 +171,21 @@ def cmd_fit(args: argparse.Namespace) -> int:
         # what reading left out is part of the fit's output below (model.reading_)
         warnings.simplefilter("ignore", MissingDataWarning)
         data = load_data(args.data, fps=args.fps, lowpass=args.lowpass)
+    if args.library == "herder":
+        if args.target != "velocity" or args.regressor != "nnls":
+            raise ValueError("--library herder fits the herder's velocities by NNLS (--target velocity, --regressor nnls)")
+        table, summary = fit_herder_table(args, data)
+        if args.output:
+            table[["instance", "individual", "term", "value"]].to_csv(args.output, index=False)
+        if args.json:
+            print(json.dumps(summary, indent=2, default=float))
+        else:
+            print(table.to_string(index=False))
+            if args.output:
+                print(f"coefficients written to {args.output}")
+        return 0
+    elif args.switch != "spread" or args.goal is not None:
+        raise ValueError("--switch and --goal apply to --library herder only")
     target = args.target
     model = ForceModel(
         library=make_library(args.library, args.width),
@@ -192,6 +246,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.coefficients and model_spec_path(args.coefficients).is_file():
         spec = json.loads(model_spec_path(args.coefficients).read_text())
     _resolve_model_options(args, spec)
+    if args.library == "herder":
+        raise ValueError(
+            "forcefit evaluate rolls the followers forward; the herder library fits the herder's "
+            "rows (fit it with 'forcefit fit --library herder', simulate it with dogsim.fitted)"
+        )
     data = load_data(args.data, fps=args.fps, lowpass=args.lowpass)
     target = args.target
     library = make_library(args.library, args.width)
@@ -292,6 +351,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the tidy coefficient table here (and the model's library, width "
                         "and target beside it, FILE.model.json, which evaluate reads)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--switch", default="spread", choices=("spread", "rear_distance"),
+                   help="--library herder: the quantity the herder's switch reads (the furthest "
+                        "follower's distance from the centre, or the herder's from the rearmost)")
+    p.add_argument("--goal", default=None, metavar="X,Y",
+                   help="--library herder: where the herder drives to, if known (else behind is "
+                        "relative to the group's direction of motion)")
     p.set_defaults(func=cmd_fit)
 
     p = sub.add_parser("terms", help="list the built-in force terms")

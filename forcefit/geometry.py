@@ -22,6 +22,13 @@ What a formula may read (each quantity is per focal agent unless it belongs to n
                                      agent)
 ``g.local_centre(k)``                the centre of each agent's k nearest neighbours
                                      (numpy only)
+``g.furthest_follower()``            ``(distance, position)`` of the follower furthest
+                                     from the centre (a max over the followers)
+``g.rearmost_follower(goal)``        the follower furthest back along the group's
+                                     forward direction (towards ``goal``, or the group
+                                     heading when ``goal`` is None)
+``g.group_heading()``                the unit of the followers' mean previous velocity
+                                     (the group's own direction of motion)
 ``g.neighbours(reach)``              the neighbour pairs (i sees j), with ``offset``
                                      (x_i - x_j), ``distance``, ``unit`` (the unit offset)
                                      and ``previous_velocity`` (v_j(t - 1));
@@ -46,6 +53,12 @@ quantities combine with pair quantities and per-agent quantities with per-agent 
 ``nb.sum`` turns the first into the second. The numpy neighbours are the pairs closer than
 ``reach``; the symbolic forms see every pair, and the gates decide who counts, so a formula must
 gate its neighbours by distance (``reach`` only bounds the numpy search).
+
+The focal agents are the followers, or the herder: a herder's scene (:class:`Scene` with
+``followers=``) has the herder as its one focal agent (``g.positions``, ``g.previous_velocity``)
+and the followers apart, which the centre and the follower quantities read; the herder terms of
+:mod:`forcefit.herding` are formulas on such scenes. In a followers' scene the followers are the
+focal agents themselves.
 
 The symbolic evaluations need smooth gates (``width > 0``) with finite radii: a zone radius is
 fitted through the gate's derivative, and a rollout is differentiated through it. A formula that
@@ -97,6 +110,15 @@ class Scene:
         to a non-zero ``previous_velocity``.
     neighbour_method : {"auto", "dense", "tree"}
         Strategy of the neighbour search (:func:`forcefit.neighbours.find_pairs`).
+    followers : ndarray of shape (n_batch, n_followers, 2), optional
+        A herder's scene: the followers, when the focal agents (``positions``) are not the
+        followers but the herder (one focal agent, ``positions`` of shape (n_batch, 1, 2)). The
+        centre of mass and the follower quantities (:meth:`furthest_follower`,
+        :meth:`rearmost_follower`, :meth:`group_heading`) read them; NaN marks an absent one.
+        Defaults to ``positions`` (the followers are the focal agents).
+    followers_previous_velocity : ndarray of shape (n_batch, n_followers, 2), optional
+        The followers' velocity over the step before (for :meth:`group_heading`); defaults to
+        ``previous_velocity`` when ``followers`` is not given.
 
     Examples
     --------
@@ -116,7 +138,16 @@ class Scene:
            [-1.,  0.]])
     """
 
-    __slots__ = ("positions", "previous_velocity", "herder", "_moving", "neighbour_method", "_cache")
+    __slots__ = (
+        "positions",
+        "previous_velocity",
+        "herder",
+        "_moving",
+        "neighbour_method",
+        "_followers",
+        "_followers_previous_velocity",
+        "_cache",
+    )
 
     def __init__(
         self,
@@ -126,6 +157,8 @@ class Scene:
         moving: AgentMask | None = None,
         *,
         neighbour_method: Method = "auto",
+        followers: AgentVectors | None = None,
+        followers_previous_velocity: AgentVectors | None = None,
     ) -> None:
         positions = np.asarray(positions, dtype=float)
         if positions.ndim != 3 or positions.shape[-1] != 2:
@@ -152,17 +185,58 @@ class Scene:
             moving = np.asarray(moving, dtype=bool)
             if moving.shape != (n_batch, n_agents):
                 raise ValueError(f"moving must have shape ({n_batch}, {n_agents}), got {moving.shape}")
+        if followers is not None:
+            followers = np.asarray(followers, dtype=float)
+            if followers.ndim != 3 or followers.shape[0] != n_batch or followers.shape[-1] != 2:
+                raise ValueError(
+                    f"followers must have shape ({n_batch}, n_followers, 2), got {followers.shape}"
+                )
+            if np.isinf(followers).any():
+                raise ValueError("followers must not contain inf (use NaN for a missing follower)")
+        elif followers_previous_velocity is not None:
+            raise ValueError("followers_previous_velocity needs followers (a herder's scene)")
+        if followers_previous_velocity is not None:
+            followers_previous_velocity = np.asarray(followers_previous_velocity, dtype=float)
+            if followers is not None and followers_previous_velocity.shape != followers.shape:
+                raise ValueError(
+                    "followers_previous_velocity must have the shape of followers "
+                    f"{followers.shape}, got {followers_previous_velocity.shape}"
+                )
         self.positions = positions
         self.previous_velocity = previous_velocity
         self.herder = herder
         self._moving = moving
         self.neighbour_method = neighbour_method
+        self._followers = followers
+        self._followers_previous_velocity = followers_previous_velocity
         self._cache: dict[str, Any] = {}
 
     @property
     def shape(self) -> tuple[int, int]:
         """(n_batch, n_agents)."""
         return self.positions.shape[0], self.positions.shape[1]
+
+    @property
+    def herder_scene(self) -> bool:
+        """Whether the focal agent is the herder (the followers were given apart)."""
+        return self._followers is not None
+
+    @property
+    def followers(self) -> AgentVectors:
+        """The followers' positions (``positions`` unless the scene is a herder's)."""
+        return self.positions if self._followers is None else self._followers
+
+    @property
+    def followers_previous_velocity(self) -> AgentVectors | None:
+        """The followers' previous velocity (``previous_velocity`` in a followers' scene)."""
+        if self._followers is None:
+            return self.previous_velocity
+        return self._followers_previous_velocity
+
+    @property
+    def n_followers(self) -> int:
+        """Number of followers (the focal agents, or the followers of a herder's scene)."""
+        return int(self.followers.shape[1])
 
     @property
     def moving(self) -> AgentMask | None:
@@ -202,16 +276,66 @@ class Scene:
 
     def centre(self) -> BatchVectors:
         """Centre of mass of the present followers, shape (n_batch, 2); NaN where none is present."""
-        if "centre" not in self._cache and self.all_present:
-            self._cache["centre"] = self.positions.mean(axis=1)
         if "centre" not in self._cache:
-            present = self.present
-            count = present.sum(axis=1)
-            total = np.where(present[..., None], self.positions, 0.0).sum(axis=1)
-            centre = np.full((self.positions.shape[0], 2), np.nan)
-            np.divide(total, count[:, None], out=centre, where=count[:, None] > 0)
-            self._cache["centre"] = centre
+            self._cache["centre"] = centre_of_present(self.followers)
         return self._cache["centre"]
+
+    def furthest_follower(self) -> tuple[FloatArray, BatchVectors]:
+        """Distance from the centre of the follower furthest from it, and its position.
+
+        Shapes (n_batch,) and (n_batch, 2); ties go to the lower index, absent followers never
+        count, and both are NaN where no follower is present.
+        """
+        if "furthest" not in self._cache:
+            followers = self.followers
+            offset = followers - self.centre()[:, None, :]
+            distance = np.sqrt(np.einsum("bnk,bnk->bn", offset, offset))
+            distance = np.where(np.isfinite(distance), distance, -np.inf)
+            index = np.argmax(distance, axis=1)
+            b = np.arange(followers.shape[0])
+            far = distance[b, index]
+            far = np.where(np.isfinite(far), far, np.nan)
+            self._cache["furthest"] = (far, followers[b, index])
+        return self._cache["furthest"]
+
+    def group_heading(self) -> BatchVectors:
+        """Unit of the present followers' mean previous velocity, shape (n_batch, 2).
+
+        The group's own direction of motion; zero where the group did not move.
+        """
+        if "group_heading" not in self._cache:
+            velocity = self.followers_previous_velocity
+            if velocity is None:
+                raise ValueError(
+                    "the group heading needs the followers' previous velocity, which was not given"
+                )
+            present = np.isfinite(velocity).all(axis=-1) & np.isfinite(self.followers).all(axis=-1)
+            total = np.where(present[..., None], velocity, 0.0).sum(axis=1)
+            self._cache["group_heading"] = unit_vectors(total)
+        return self._cache["group_heading"]
+
+    def forward(self, goal: Sequence[float] | None) -> BatchVectors:
+        """The group's forward direction: towards ``goal`` from the centre, else its heading."""
+        if goal is None:
+            return self.group_heading()
+        return unit_vectors(np.asarray(goal, dtype=float)[None, :] - self.centre())
+
+    def rearmost_follower(self, goal: Sequence[float] | None = None) -> BatchVectors:
+        """Position of the follower furthest back along :meth:`forward`, shape (n_batch, 2).
+
+        Ties go to the lower index; NaN where no follower is present.
+        """
+        key = ("rearmost", None if goal is None else tuple(float(v) for v in goal))
+        if key not in self._cache:
+            followers = self.followers
+            along = np.einsum("bnk,bk->bn", followers, self.forward(goal))
+            along = np.where(np.isfinite(along), along, np.inf)
+            index = np.argmin(along, axis=1)
+            b = np.arange(followers.shape[0])
+            rear = followers[b, index]
+            rear = np.where(np.isfinite(along[b, index])[:, None], rear, np.nan)
+            self._cache[key] = rear
+        return self._cache[key]
 
     def require(self, what: str, by: str) -> np.ndarray:
         """Return the attribute ``what``, or raise naming the term ``by`` that needs it."""
@@ -219,6 +343,18 @@ class Scene:
         if value is None:
             raise ValueError(f"the term {by!r} needs the scene's {what}, which was not given")
         return value
+
+
+def centre_of_present(points: AgentVectors) -> BatchVectors:
+    """Mean of the finite points of each batch row, shape (n_batch, 2); NaN where none is."""
+    present = np.isfinite(points).all(axis=-1)
+    if present.all():
+        return points.mean(axis=1)
+    count = present.sum(axis=1)
+    total = np.where(present[..., None], points, 0.0).sum(axis=1)
+    centre = np.full((points.shape[0], 2), np.nan)
+    np.divide(total, count[:, None], out=centre, where=count[:, None] > 0)
+    return centre
 
 
 # ---------------------------------------------------------------------------------------------
@@ -494,6 +630,25 @@ class Geometry(abc.ABC):
             "which has no symbolic form (the nearest neighbours are a discrete choice)"
         )
 
+    def furthest_follower(self) -> tuple[Any, Vector]:
+        """``(distance, position)`` of the follower furthest from the centre of mass."""
+        raise NoSymbolicForm(
+            f"the term {self.term!r} uses the furthest follower, which this geometry lacks"
+        )
+
+    def rearmost_follower(self, goal: Sequence[float] | None = None) -> Vector:
+        """The follower furthest back along the forward direction (towards ``goal``, or the
+        group heading when ``goal`` is None)."""
+        raise NoSymbolicForm(
+            f"the term {self.term!r} uses the rearmost follower, which this geometry lacks"
+        )
+
+    def group_heading(self) -> Vector:
+        """The unit of the followers' mean previous velocity (zero where they did not move)."""
+        raise NoSymbolicForm(
+            f"the term {self.term!r} uses the group heading, which this geometry lacks"
+        )
+
     @abc.abstractmethod
     def neighbours(self, reach: float) -> Neighbours:
         """The neighbour pairs; the numpy evaluation searches those closer than ``reach``."""
@@ -638,6 +793,16 @@ class ArrayGeometry(Geometry):
             return ArrayVector(positions[b, idx].mean(axis=2))
         return ArrayVector(_local_centre_with_gaps(positions, scene.present, k))
 
+    def furthest_follower(self) -> tuple[np.ndarray, ArrayVector]:
+        distance, position = self._scene.furthest_follower()
+        return distance[:, None], ArrayVector(position[:, None, :])
+
+    def rearmost_follower(self, goal: Sequence[float] | None = None) -> ArrayVector:
+        return ArrayVector(self._scene.rearmost_follower(goal)[:, None, :])
+
+    def group_heading(self) -> ArrayVector:
+        return ArrayVector(self._scene.group_heading()[:, None, :])
+
     def neighbours(self, reach: float) -> ArrayNeighbours:
         pairs = self._scene.pairs(float(reach))
         self._searched[id(pairs.distance)] = (pairs.radius, pairs.distance)
@@ -757,6 +922,7 @@ __all__ = [
     "PairVector",
     "Scene",
     "Vector",
+    "centre_of_present",
     "smootherstep",
     "zone_gate",
 ]

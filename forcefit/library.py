@@ -48,6 +48,7 @@ import pandas as pd
 
 from forcefit._typing import FloatArray, IntArray
 from forcefit.data import Trajectories, TrajectorySet
+from forcefit.herding import SWITCHES, Chase, Collect, Drive
 from forcefit.preprocess import moving_mask
 from forcefit.terms import (
     CentreAttraction,
@@ -99,17 +100,34 @@ class InstanceFrames:
     moving_individuals: np.ndarray  # (n_followers,) bool: moves >= min_displacement
     moving_before: np.ndarray  # (n, n_followers) bool: speed of v(t - 1) >= min_speed
     min_speed: float  # the speed threshold used for both masks
+    #: a herder's frames (``focal="herder"``): the focal agent is the herder, and these are the
+    #: followers that move in the instance (the others NaN), (n, n_followers, 2), and their v(t - 1)
+    followers: FloatArray | None = None
+    followers_previous_velocity: FloatArray | None = None
 
 
 def instance_frames(
-    traj: Trajectories, *, min_speed: float | None = None, min_displacement: float = 2.0
+    traj: Trajectories,
+    *,
+    min_speed: float | None = None,
+    min_displacement: float = 2.0,
+    focal: str = "followers",
 ) -> InstanceFrames:
-    """Cut one instance into the aligned arrays the terms and targets need."""
+    """Cut one instance into the aligned arrays the terms and targets need.
+
+    With ``focal="herder"`` the focal agent (the one whose rows are fitted) is the herder: the
+    arrays ``positions``, ``velocity``, ... hold the herder (one agent), its frames are fitted
+    where it moves at least ``min_speed`` (and it gets ``min_displacement`` away from its start
+    in the instance), and ``followers`` holds the followers that move in the instance (those
+    that do not are left out of the herder's view, as of every fit).
+    """
     if traj.n_frames < 3:
         raise ValueError(
             f"instance {traj.instance!r} has {traj.n_frames} frames; at least 3 are needed "
             "(inertia uses the step before a frame, the target the step after it)"
         )
+    if focal not in ("followers", "herder"):
+        raise ValueError(f"focal must be 'followers' or 'herder', got {focal!r}")
     followers = np.asarray(traj.followers, dtype=np.intp)
     velocity = traj.velocities()[:, followers]
     kwargs: dict[str, Any] = {"min_displacement": min_displacement}
@@ -122,6 +140,8 @@ def instance_frames(
     with np.errstate(invalid="ignore"):
         moving_before = speed[frames - 1] >= threshold
     herder = None if traj.herder is None else traj.positions[frames, traj.herder]
+    if focal == "herder":
+        return _herder_frames(traj, mask, frames, velocity, threshold, min_displacement)
     return InstanceFrames(
         instance=traj.instance,
         ids=tuple(traj.ids[k] for k in followers),
@@ -134,6 +154,54 @@ def instance_frames(
         moving_individuals=np.asarray(mask.individuals)[followers],
         moving_before=moving_before,
         min_speed=threshold,
+    )
+
+
+def _herder_frames(
+    traj: Trajectories,
+    mask: Any,
+    frames: IntArray,
+    follower_velocity: FloatArray,
+    threshold: float,
+    min_displacement: float,
+) -> InstanceFrames:
+    """The herder's view of an instance (see :func:`instance_frames`)."""
+    if traj.herder is None:
+        raise ValueError(
+            f"instance {traj.instance!r} has no herder, but a herder's rows are asked for "
+            "(mark the herder with role 'herder')"
+        )
+    h = traj.herder
+    followers = np.asarray(traj.followers, dtype=np.intp)
+    own = traj.velocities()[:, h]  # (n_frames, 2)
+    track = traj.positions[:, h]
+    observed = np.isfinite(track).all(axis=1)
+    with np.errstate(invalid="ignore"):
+        speed = np.sqrt(np.einsum("tk,tk->t", own, own))
+        first = track[observed.argmax()] if observed.any() else np.zeros(2)
+        moved = bool(observed.any()) and bool(
+            np.nanmax(np.linalg.norm(track[observed] - first, axis=1)) >= min_displacement
+        )
+        fit = (speed[frames] >= threshold) & moved
+        before = speed[frames - 1] >= threshold
+    kept = np.asarray(mask.individuals)[followers]  # followers that move in the instance
+    positions = traj.positions[frames][:, followers]
+    positions = np.where(kept[None, :, None], positions, np.nan)
+    previous = np.where(kept[None, :, None], follower_velocity[frames - 1], np.nan)
+    return InstanceFrames(
+        instance=traj.instance,
+        ids=(traj.ids[h],),
+        frames=frames,
+        positions=track[frames][:, None, :],
+        previous_velocity=own[frames - 1][:, None, :],
+        velocity=own[frames][:, None, :],
+        herder=track[frames],
+        fit_mask=fit[:, None],
+        moving_individuals=np.array([moved]),
+        moving_before=before[:, None],
+        min_speed=threshold,
+        followers=positions,
+        followers_previous_velocity=previous,
     )
 
 
@@ -369,6 +437,24 @@ class ForceLibrary:
 
     # -- properties used by fits ---------------------------------------------------------------
     @property
+    def focal(self) -> str:
+        """Whose rows the library fits: ``"herder"`` if it holds herder terms, else ``"followers"``.
+
+        Raises if it mixes terms that steer the herder with terms that steer the followers.
+        """
+        kinds = {t.focal for t in self.terms}
+        if "herder" in kinds:
+            others = [t.name for t in self.terms if t.focal == "followers"]
+            if others:
+                raise ValueError(
+                    "a library steers either the followers or the herder: the herder terms "
+                    f"{[t.name for t in self.terms if t.focal == 'herder']} cannot be fitted with "
+                    f"the followers' terms {others}"
+                )
+            return "herder"
+        return "followers"
+
+    @property
     def requires_herder(self) -> bool:
         return any(t.requires_herder for t in self.terms)
 
@@ -414,12 +500,23 @@ class ForceLibrary:
                 )
 
     def scene(self, frames: InstanceFrames) -> Scene:
-        """The scene of an instance's frames, as the terms see it."""
+        """The scene of an instance's frames, as the terms see it (a herder's scene for a
+        herder's frames)."""
         return Scene(
             frames.positions,
             frames.previous_velocity,
             herder=frames.herder,
             moving=frames.moving_before,
+            followers=frames.followers,
+            followers_previous_velocity=frames.followers_previous_velocity,
+        )
+
+    def frames(
+        self, traj: Trajectories, *, min_speed: float | None = None, min_displacement: float = 2.0
+    ) -> InstanceFrames:
+        """:func:`instance_frames` of one instance for this library's focal agents."""
+        return instance_frames(
+            traj, min_speed=min_speed, min_displacement=min_displacement, focal=self.focal
         )
 
     def design(
@@ -469,7 +566,7 @@ class ForceLibrary:
         self.check_data(data)
         parts = [
             self._design_instance(
-                instance_frames(t, min_speed=min_speed, min_displacement=min_displacement),
+                self.frames(t, min_speed=min_speed, min_displacement=min_displacement),
                 target,
                 reference,
             )
@@ -478,6 +575,11 @@ class ForceLibrary:
         X = np.concatenate([p[0] for p in parts])
         y = np.concatenate([p[1] for p in parts])
         names = self.names if target == "velocity" else tuple(n for n in self.names if n != reference)
+        if X.shape[0] == 0 and self.focal == "herder":
+            raise ValueError(
+                "no moving frames: the herder never moves in these data (it stays within "
+                f"min_displacement={min_displacement} of its start, or no frame reaches min_speed)"
+            )
         if X.shape[0] == 0:
             raise ValueError(
                 "no moving frames: no follower moves in these data (every individual stays within "
@@ -614,7 +716,56 @@ def sheep(r_a: float = 2.0, r_s: float = 65.0, n_neighbours: int | None = None) 
     )
 
 
-PRESETS = {"harem": harem, "sheep": sheep}
+def herder(
+    threshold: float = 10.0,
+    collect_offset: float = 2.0,
+    drive_offset: float = 6.0,
+    *,
+    switch: str = "spread",
+    goal: Sequence[float] | None = None,
+    width: float = 1.0,
+) -> ForceLibrary:
+    """The herder's own rules (:mod:`forcefit.herding`): inertia, two gated points, the centre.
+
+    The library's rows are the herder's (its focal agent is the herder). With
+    ``switch="spread"`` (default) the two points are Strömbom's dog's: collect
+    (:class:`~forcefit.herding.Collect`, ``collect_offset`` beyond the furthest follower) while
+    the furthest follower is further than ``threshold`` from the centre, drive
+    (:class:`~forcefit.herding.Drive`, ``drive_offset`` behind the centre) otherwise. With
+    ``switch="rear_distance"`` they are the synthetic stallion's: drive while the herder is
+    further than ``threshold`` from the rearmost follower, chase
+    (:class:`~forcefit.herding.Chase`, ``collect_offset`` behind the rearmost follower) when
+    closer. "Behind" is relative to ``goal`` when given, else to the group's own direction of
+    motion. Fit the threshold and offsets with :func:`forcefit.nonlinear.fit_herder`
+    (``width`` > 0, the smooth gate); predict with ``width=0``.
+
+    Examples
+    --------
+    >>> from forcefit.library import herder
+    >>> herder().names
+    ('inertia', 'collect', 'drive', 'centre_attraction')
+    >>> herder(switch="rear_distance").names
+    ('inertia', 'drive', 'chase', 'centre_attraction')
+    >>> herder().focal
+    'herder'
+    """
+    if switch not in SWITCHES:
+        raise ValueError(f"switch must be one of {sorted(SWITCHES)}, got {switch!r}")
+    common = {"threshold": threshold, "switch": switch, "width": width, "goal": goal}
+    if switch == "spread":
+        gated: list[ForceTerm] = [
+            Collect(offset=collect_offset, when="above", **common),
+            Drive(offset=drive_offset, when="below", **common),
+        ]
+    else:
+        gated = [
+            Drive(offset=drive_offset, when="above", **common),
+            Chase(offset=collect_offset, when="below", **common),
+        ]
+    return ForceLibrary([Inertia(), *gated, CentreAttraction()])
+
+
+PRESETS = {"harem": harem, "herder": herder, "sheep": sheep}
 
 __all__ = [
     "PRESETS",
@@ -623,6 +774,7 @@ __all__ = [
     "InstanceFrames",
     "as_trajectory_set",
     "harem",
+    "herder",
     "instance_frames",
     "sheep",
 ]

@@ -99,6 +99,10 @@ class ForceTerm:
         The term needs ``scene.herder``.
     min_agents : int
         Smallest number of followers the term makes sense for (2 for neighbour terms).
+    focal : {"followers", "herder", "any"}
+        Whose motion the term's feature steers: the followers' (the default), the herder's
+        (the terms of :mod:`forcefit.herding`, evaluated on a herder's scene, where the herder
+        is the one focal agent), or either (:class:`Inertia`, :class:`CentreAttraction`).
     radius_params : tuple of str
         Names of the parameters that are zone radii (fitted by :mod:`forcefit.nonlinear`).
     radius_names : mapping of str to str
@@ -115,6 +119,7 @@ class ForceTerm:
     default_name: ClassVar[str] = "term"
     requires_herder: ClassVar[bool] = False
     min_agents: ClassVar[int] = 1
+    focal: ClassVar[str] = "followers"
     radius_params: ClassVar[tuple[str, ...]] = ()
     radius_names: ClassVar[Mapping[str, str]] = {}
     radius_ties: ClassVar[Mapping[str, str]] = {}
@@ -237,9 +242,18 @@ class ForceTerm:
         """Evaluate the term on ``scene`` after checking that it has what the term needs."""
         if not isinstance(scene, Scene):
             raise TypeError(f"expected a forcefit.terms.Scene, got {type(scene).__name__}")
+        if self.focal == "herder" and not scene.herder_scene:
+            raise ValueError(
+                f"the term {self.name!r} steers the herder: it needs a herder's scene "
+                "(Scene(herder_positions, ..., followers=...)), got a followers' scene"
+            )
+        if self.focal == "followers" and scene.herder_scene:
+            raise ValueError(
+                f"the term {self.name!r} steers followers: it cannot be evaluated on a herder's scene"
+            )
         if self.requires_herder:
             scene.require("herder", self.name)
-        n_agents = scene.shape[1]
+        n_agents = scene.n_followers
         if n_agents < self.min_agents:
             raise ValueError(
                 f"the term {self.name!r} needs at least {self.min_agents} followers, "
@@ -285,6 +299,7 @@ class Inertia(ForceTerm):
     """
 
     default_name = "inertia"
+    focal = "any"
 
     def __init__(self, *, name: str | None = None) -> None:
         self._init_name(name)
@@ -509,6 +524,7 @@ class CentreAttraction(ForceTerm):
     """
 
     default_name = "centre_attraction"
+    focal = "any"
 
     def __init__(self, n_neighbours: int | None = None, *, name: str | None = None) -> None:
         self._set_parameters(locals())

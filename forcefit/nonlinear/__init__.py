@@ -7,6 +7,8 @@ velocities. This package removes both limits, with the terms' own formulas
 
 - :mod:`forcefit.nonlinear.radii`: :func:`fit_radii` (velocity matching with the radii free),
   :func:`radii_profile`, :func:`radii_design`, :func:`library_radii`, :func:`with_radii`;
+- :mod:`forcefit.nonlinear.herder`: :func:`fit_herder` (a herder's switch threshold and
+  offsets with its coefficients), :func:`herder_phases`, :func:`threshold_exponent`;
 - :mod:`forcefit.nonlinear.matching`: :func:`match_trajectories` (multiple shooting from a
   velocity fit), :func:`window_rmse`, :func:`rollout_errors`, :func:`rollout_features`.
 
@@ -15,6 +17,7 @@ Every radius of a term with such a formula takes part, built-in or written with
 radius fit (with a warning) and cannot be rolled in trajectory matching.
 """
 
+from forcefit.nonlinear.herder import HerderFit, fit_herder, herder_phases, threshold_exponent
 from forcefit.nonlinear.matching import (
     TrajectoryMatch,
     match_trajectories,
@@ -36,15 +39,19 @@ from forcefit.nonlinear.symbolic import DEFAULT_BOUNDS
 __all__ = [
     "CONVERGED",
     "DEFAULT_BOUNDS",
+    "HerderFit",
     "RadiiFit",
     "TrajectoryMatch",
+    "fit_herder",
     "fit_radii",
+    "herder_phases",
     "library_radii",
     "match_trajectories",
     "radii_design",
     "radii_profile",
     "rollout_errors",
     "rollout_features",
+    "threshold_exponent",
     "window_rmse",
     "with_radii",
 ]

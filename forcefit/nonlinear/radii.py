@@ -58,7 +58,6 @@ from forcefit.library import (
     ForceLibrary,
     as_trajectory_set,
     harem,
-    instance_frames,
 )
 from forcefit.model import ALL, ForceModel
 from forcefit.nonlinear.symbolic import (
@@ -177,9 +176,7 @@ class _VelocityProblem:
         #: the columns with fitted radii, and which radius each of their parameters is
         self.symbolic = {k: mine for k, mine in enumerate(self.spec.of_term) if mine}
         parts = [
-            self._instance(
-                instance_frames(t, min_speed=min_speed, min_displacement=min_displacement)
-            )
+            self._instance(library.frames(t, min_speed=min_speed, min_displacement=min_displacement))
             for t in data
         ]
         parts = [p for p in parts if p["n"] > 0]
@@ -235,6 +232,8 @@ class _VelocityProblem:
             moving_before=frames.moving_before,
             t=t_idx,
             a=a_idx,
+            followers=frames.followers,
+            followers_previous_velocity=frames.followers_previous_velocity,
         )
         return {
             "n": m,

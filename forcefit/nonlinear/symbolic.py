@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from forcefit._typing import FloatArray
-from forcefit.geometry import Geometry, Neighbours, NoSymbolicForm, PairVector, Vector
+from forcefit.geometry import Geometry, Neighbours, NoSymbolicForm, PairVector, Scene, Vector
 from forcefit.neighbours import unit_vectors
 
 #: distance standing in for "no neighbour here" (every gate of a bounded radius is 0 there)
@@ -420,6 +420,45 @@ class StateGeometry(CasadiGeometry):
             self._neighbours = _StateNeighbours(self)
         return self._neighbours
 
+    def furthest_follower(self) -> tuple[Any, PairVector]:
+        # a max over the agents by a chain of if_else (ties to the lower index, as numpy's argmax)
+        centre = self.centre()
+        X = self.X
+        best_d = best_x = best_y = None
+        for i in range(self.n_agents):
+            dx, dy = X[i, 0] - centre.x, X[i, 1] - centre.y
+            d = ca.sqrt(ca.fmax(dx * dx + dy * dy, EPS2))
+            if best_d is None:
+                best_d, best_x, best_y = d, X[i, 0], X[i, 1]
+                continue
+            take = d > best_d
+            best_d = ca.if_else(take, d, best_d)
+            best_x = ca.if_else(take, X[i, 0], best_x)
+            best_y = ca.if_else(take, X[i, 1], best_y)
+        return best_d, PairVector(best_x, best_y)
+
+    def group_heading(self) -> PairVector:
+        return self.unit(PairVector(ca.sum1(self.Vp[:, 0]), ca.sum1(self.Vp[:, 1])))
+
+    def rearmost_follower(self, goal: Sequence[float] | None = None) -> PairVector:
+        if goal is None:
+            forward = self.group_heading()
+        else:
+            centre = self.centre()
+            forward = self.unit(PairVector(float(goal[0]) - centre.x, float(goal[1]) - centre.y))
+        X = self.X
+        best_a = best_x = best_y = None
+        for i in range(self.n_agents):
+            a = X[i, 0] * forward.x + X[i, 1] * forward.y
+            if best_a is None:
+                best_a, best_x, best_y = a, X[i, 0], X[i, 1]
+                continue
+            take = a < best_a
+            best_a = ca.if_else(take, a, best_a)
+            best_x = ca.if_else(take, X[i, 0], best_x)
+            best_y = ca.if_else(take, X[i, 1], best_y)
+        return PairVector(best_x, best_y)
+
     def nearest_moving(self, reach: float) -> tuple[Any, PairVector]:
         N = self.n_agents
         Sel = self.Sel
@@ -446,6 +485,24 @@ class RowData:
     moving_before: np.ndarray  # (n, N)
     t: np.ndarray  # (m,) frame index of each row
     a: np.ndarray  # (m,) focal agent of each row
+    #: a herder's rows: the followers (n, N, 2) and their previous velocities (None: the focal
+    #: agents are the followers)
+    followers: FloatArray | None = None
+    followers_previous_velocity: FloatArray | None = None
+
+    @property
+    def group(self) -> FloatArray:
+        """The followers' positions, (n, N, 2)."""
+        return self.positions if self.followers is None else self.followers
+
+    @property
+    def group_velocity(self) -> FloatArray:
+        """The followers' previous velocities, (n, N, 2)."""
+        if self.followers is None:
+            return self.previous_velocity
+        if self.followers_previous_velocity is None:
+            raise ValueError("a herder's rows need the followers' previous velocities")
+        return self.followers_previous_velocity
 
 
 class RowConstants:
@@ -507,13 +564,50 @@ class RowConstants:
         def compute() -> FloatArray:
             out = []
             for p in self.parts:
-                positions = p.positions[p.t]
+                positions = p.group[p.t]
                 present = np.isfinite(positions).all(axis=-1)
                 total = np.where(present[..., None], positions, 0.0).sum(axis=1)
                 out.append(total / np.maximum(present.sum(axis=1), 1)[:, None])
             return np.concatenate(out)
 
         return self._per_row("centre", compute)
+
+    def _scenes(self) -> list[Any]:
+        """The rows' frames as numpy scenes of their followers (for the follower quantities)."""
+        def compute() -> list[Any]:
+            return [
+                Scene(
+                    p.positions[p.t],
+                    herder=None,
+                    followers=p.group[p.t],
+                    followers_previous_velocity=p.group_velocity[p.t],
+                )
+                for p in self.parts
+            ]
+
+        return self._per_row("scenes", compute)
+
+    def furthest_follower(self) -> tuple[FloatArray, FloatArray]:
+        """Per row: the furthest follower's distance from the centre (M,) and position (M, 2)."""
+
+        def compute() -> tuple[FloatArray, FloatArray]:
+            found = [scene.furthest_follower() for scene in self._scenes()]
+            return np.concatenate([f[0] for f in found]), np.concatenate([f[1] for f in found])
+
+        return self._per_row("furthest", compute)
+
+    def group_heading(self) -> FloatArray:
+        """Per row: the unit of the followers' mean previous velocity, (M, 2)."""
+        return self._per_row(
+            "group_heading", lambda: np.concatenate([s.group_heading() for s in self._scenes()])
+        )
+
+    def rearmost_follower(self, goal: Sequence[float] | None) -> FloatArray:
+        """Per row: the follower furthest back along the forward direction, (M, 2)."""
+        key = f"rearmost-{None if goal is None else tuple(float(v) for v in goal)}"
+        return self._per_row(
+            key, lambda: np.concatenate([s.rearmost_follower(goal) for s in self._scenes()])
+        )
 
     def pairs(self) -> dict[str, FloatArray]:
         """Per row and other follower (padded): offset, distance, unit offset, previous velocity."""
@@ -645,6 +739,18 @@ class RowGeometry(CasadiGeometry):
         if self._neighbours is None:
             self._neighbours = _RowNeighbours(self.constants)
         return self._neighbours
+
+    def furthest_follower(self) -> tuple[Any, PairVector]:
+        distance, position = self.constants.furthest_follower()
+        return _row(distance), PairVector(_row(position[:, 0]), _row(position[:, 1]))
+
+    def group_heading(self) -> PairVector:
+        heading = self.constants.group_heading()
+        return PairVector(_row(heading[:, 0]), _row(heading[:, 1]))
+
+    def rearmost_follower(self, goal: Sequence[float] | None = None) -> PairVector:
+        rear = self.constants.rearmost_follower(goal)
+        return PairVector(_row(rear[:, 0]), _row(rear[:, 1]))
 
     def nearest_moving(self, reach: float) -> tuple[Any, PairVector]:
         distance, heading = self.constants.nearest_moving()
