@@ -69,7 +69,7 @@ fitted to synthetic mares, and read back as zones:
 >>> list(table.columns)
 ['kernel', 'bearing', 'distance', 'value', 'lower', 'upper']
 >>> sorted(fit.zones().columns)
-['bearing', 'kernel', 'sign_change', 'tolerance', 'vanishes_beyond']
+['bearing', 'first_zone_ends', 'kernel', 'sign_change', 'tolerance', 'vanishes_beyond']
 >>> model = fit.model(library)   # a ForceModel: rollouts, predictions
 """
 
@@ -94,7 +94,7 @@ from forcefit.validation import non_negative_int, non_negative_number, one_of, p
 
 KINDS = ("herder", "neighbours", "alignment")
 BASES = ("hat", "bspline", "step")
-NORMALISATIONS = ("mean", "unit", "sum")
+NORMALISATIONS = ("mean", "count", "unit", "sum")
 BEARINGS = ("all", "front", "back")
 _SIGNS = {"+": 1.0, "positive": 1.0, "-": -1.0, "negative": -1.0}
 _MONOTONE = {"increasing": 1.0, "decreasing": -1.0}
@@ -312,6 +312,9 @@ class KernelColumn(ForceTerm):
             return g.unit(total) * g.minimum(count, 1.0)
         if self.normalise == "sum":
             return total
+        if self.normalise == "count":
+            within = nb.sum(g.gate(nb.distance, float(self.knots[-1]), 0.0))
+            return total / g.maximum(within, 1.0)
         return total / g.maximum(count, 1.0)
 
 
@@ -728,6 +731,109 @@ class KernelRegression(RegressorMixin, BaseEstimator):
         self.columns_ = columns
         self.n_features_in_ = p
         self.objective_ = float(problem.value)
+        self.loss_ = "squared"
+        return self
+
+    def _cosine_bounds_and_penalty(self) -> tuple[list[tuple[Any, Any]], FloatArray]:
+        """Bounds of every coefficient and the stacked second-difference rows, for the cosine loss.
+
+        Sign constraints become bounds, which needs them on hat or step kernels (whose
+        coefficients are the kernel's values at the grid); monotone ranges and sparsity are
+        squared-loss options only.
+        """
+        kernels, columns, blocks = self._layout()
+        signs = _ranges(self.signs, kernels, "signs", _SIGNS)
+        if _ranges(self.monotone, kernels, "monotone", _MONOTONE) or self.sparsity > 0:
+            raise ValueError(
+                "the cosine loss takes sign constraints and smoothness only (no monotone, no sparsity)"
+            )
+        p = len(columns)
+        bounds: list[tuple[Any, Any]] = [(None, None)] * p
+        kernel_columns = np.zeros(p, dtype=bool)
+        rows = []
+        by_name = {k.name: k for k in kernels}
+        for (name, _bearing), cols in blocks.items():
+            kernel = by_name[name]
+            kernel_columns[cols] = True
+            if signs.get(name) and kernel.basis == "bspline":
+                raise ValueError(
+                    f"the cosine loss takes sign constraints on hat or step kernels only, not on {name!r} (B-spline)"
+                )
+            grid = constraint_grid(kernel.knots, kernel.basis)
+            for low, high, sign in signs.get(name, []):
+                for j in np.flatnonzero((grid >= low) & (grid <= high)):
+                    bounds[cols[j]] = (0.0, None) if sign > 0 else (None, 0.0)
+            n = kernel.n_basis + (0 if kernel.basis == "step" else 1)
+            D = np.diff(np.eye(n), 2, axis=0)[:, : kernel.n_basis]
+            for row in D:
+                full = np.zeros(p)
+                full[cols] = row
+                rows.append(full)
+        if self.nonnegative:
+            for j in np.flatnonzero(~kernel_columns):
+                bounds[j] = (0.0, None)
+        return bounds, np.array(rows).reshape(len(rows), p)
+
+    def _refine_cosine(
+        self,
+        features: FloatArray,
+        headings: FloatArray,
+        k_ref: int,
+        weights: FloatArray | None = None,
+    ) -> KernelRegression:
+        """Refine a fitted heading model to maximise the mean cosine ``u . unit(F c)``.
+
+        From ``coef_`` (the squared-loss fit), by L-BFGS-B with the reference term's coefficient
+        held at 1, minimising ``-mean cos + smoothness ||D2 c||^2`` within the sign bounds.
+        ``features`` are every term's 2-vectors (the reference at ``k_ref``), as in a heading
+        design.
+        """
+        from scipy.optimize import minimize
+
+        check_is_fitted(self)
+        bounds, P = self._cosine_bounds_and_penalty()
+        Fx = np.ascontiguousarray(np.delete(features[:, 0, :], k_ref, axis=1))
+        Fy = np.ascontiguousarray(np.delete(features[:, 1, :], k_ref, axis=1))
+        rx, ry = features[:, 0, k_ref], features[:, 1, k_ref]
+        ux, uy = headings[:, 0], headings[:, 1]
+        w = np.full(len(ux), 1.0 / len(ux)) if weights is None else weights / weights.sum()
+        lam = float(self.smoothness)
+
+        def loss(c: np.ndarray) -> tuple[float, np.ndarray]:
+            fx, fy = Fx @ c + rx, Fy @ c + ry
+            norm = np.sqrt(fx * fx + fy * fy) + 1e-12
+            cos = (ux * fx + uy * fy) / norm
+            scale = w / norm
+            gx, gy = (ux - cos * fx / norm) * scale, (uy - cos * fy / norm) * scale
+            pc = P @ c
+            value = -float(w @ cos) + lam * float(pc @ pc)
+            grad = -(Fx.T @ gx + Fy.T @ gy) + 2.0 * lam * (P.T @ pc)
+            return value, grad
+
+        start = np.array(
+            [
+                min(max(v, lo if lo is not None else -np.inf), hi if hi is not None else np.inf)
+                for v, (lo, hi) in zip(self.coef_, bounds, strict=True)
+            ]
+        )
+        result = minimize(
+            loss,
+            start,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"maxiter": 5000, "gtol": 1e-9, "ftol": 1e-13},
+        )
+        if not np.isfinite(result.x).all() or (
+            not result.success and "ABNORMAL" not in str(result.message)
+        ):
+            raise RuntimeError(f"the cosine refinement of the kernel fit failed: {result.message}")
+        coef = np.asarray(result.x, dtype=float)
+        _, _, blocks = self._layout()
+        self.coef_ = coef
+        self.kernel_coef_ = {key: coef[cols].copy() for key, cols in blocks.items()}
+        self.objective_ = float(result.fun)
+        self.loss_ = "cosine"
         return self
 
     def predict(self, X: Any) -> FloatArray:
@@ -794,7 +900,7 @@ def kernel_zones(
 
     Returns
     -------
-    dict with ``sign_change`` and ``vanishes_beyond``
+    dict with ``sign_change``, ``vanishes_beyond`` and ``first_zone_ends``
 
     Examples
     --------
@@ -803,7 +909,7 @@ def kernel_zones(
     >>> d = np.linspace(0, 10, 101)
     >>> f = np.where(d < 4, 1.0, np.where(d < 7, -0.5, 0.0))
     >>> {k: round(v, 2) for k, v in kernel_zones(d, f).items()}
-    {'sign_change': 3.97, 'vanishes_beyond': 6.98}
+    {'sign_change': 3.97, 'vanishes_beyond': 6.98, 'first_zone_ends': 3.97}
     """
     d = np.asarray(distance, dtype=float)
     f = np.asarray(value, dtype=float)
@@ -814,7 +920,11 @@ def kernel_zones(
     non_negative_number(tolerance, "tolerance")
     peak = float(np.abs(f).max())
     if peak == 0:
-        return {"sign_change": math.nan, "vanishes_beyond": float(d[0])}
+        return {
+            "sign_change": math.nan,
+            "vanishes_beyond": float(d[0]),
+            "first_zone_ends": float(d[0]),
+        }
     threshold = tolerance * peak
     big = np.abs(f) > threshold
     if lower is not None and upper is not None:
@@ -824,7 +934,11 @@ def kernel_zones(
         finite = np.isfinite(lo) & np.isfinite(hi)
         big &= ~(finite & (lo <= 0) & (hi >= 0))
     if not big.any():
-        return {"sign_change": math.nan, "vanishes_beyond": float(d[0])}
+        return {
+            "sign_change": math.nan,
+            "vanishes_beyond": float(d[0]),
+            "first_zone_ends": float(d[0]),
+        }
     last = int(np.flatnonzero(big)[-1])
     if last + 1 < d.size:
         f0, f1 = abs(f[last]), abs(f[last + 1])
@@ -832,6 +946,18 @@ def kernel_zones(
         vanish = float(d[last] + (d[last + 1] - d[last]) * min(max(share, 0.0), 1.0))
     else:
         vanish = float(d[-1])
+    # the first zone: from the first non-zero distance to where the kernel is zero or turns
+    first = int(np.flatnonzero(big)[0])
+    after = np.flatnonzero(~big[first:] | (np.sign(f[first:]) != np.sign(f[first])))
+    if after.size == 0:
+        first_end = float(d[-1])
+    else:
+        k = first + int(after[0])
+        f0, f1 = abs(f[k - 1]), f[k] * np.sign(f[first])
+        share = (f0 - threshold) / (f0 - f1) if f0 > f1 else 0.5
+        if f1 < 0:  # a turn of sign: where it crosses zero
+            share = f0 / (f0 - f1)
+        first_end = float(d[k - 1] + (d[k] - d[k - 1]) * min(max(share, 0.0), 1.0))
     sign_change = math.nan
     signs = np.sign(f) * big
     idx = np.flatnonzero(big)
@@ -841,7 +967,7 @@ def kernel_zones(
             k = seg[np.flatnonzero((f[seg[:-1]] > 0) & (f[seg[1:]] <= 0))[-1]]
             sign_change = float(d[k] + (d[k + 1] - d[k]) * f[k] / (f[k] - f[k + 1]))
             break
-    return {"sign_change": sign_change, "vanishes_beyond": vanish}
+    return {"sign_change": sign_change, "vanishes_beyond": vanish, "first_zone_ends": first_end}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1016,6 +1142,8 @@ def fit_kernels(
     signs: Mapping[str, Any] | None = None,
     monotone: Mapping[str, Any] | None = None,
     nonnegative: bool = True,
+    loss: str = "squared",
+    library: ForceLibrary | None = None,
     cv: Any = 5,
     groups: Any = None,
     n_bootstrap: int = 50,
@@ -1031,10 +1159,18 @@ def fit_kernels(
         From :meth:`forcefit.library.ForceLibrary.design` on a :func:`kernel_library`.
     kernels : sequence of Kernel
     smoothness : float or sequence of float
-        One value, or the candidates (the one of least held-out squared error is refitted on all
-        rows).
+        One value, or the candidates (the one of least held-out error is refitted on all rows).
     sparsity, signs, monotone, nonnegative, tol
         As for :class:`KernelRegression`.
+    loss : {"squared", "cosine"}, default "squared"
+        ``"cosine"`` (heading designs only): the squared-loss solution refined to maximise the
+        mean cosine between the observed headings and the predicted force, as
+        :class:`forcefit.model.ForceModel` does for typed terms (``heading_loss="cosine"``); the
+        linear heading fit is biased when headings are noisy. Held-out error is then the mean
+        directional error ``1 - cos``. Takes sign constraints (on hat or step kernels) and
+        smoothness only.
+    library : ForceLibrary, optional
+        The library of the design; needed for ``loss="cosine"`` (where its reference term is).
     cv : int or splitter, default 5
         Folds of groups (:class:`sklearn.model_selection.GroupKFold`), or any splitter with
         ``split(X, y, groups)`` (:class:`forcefit.splitters.ContiguousBlocks` on rows, say).
@@ -1055,10 +1191,29 @@ def fit_kernels(
             f"design must be a forcefit.library.DesignMatrix, got {type(design).__name__}"
         )
     kernels = _check_kernels(kernels)
+    one_of(("squared", "cosine"))(loss, "loss")
+    k_ref = -1
+    if loss == "cosine":
+        if design.target != "heading" or design.features is None:
+            raise ValueError(
+                f"loss='cosine' needs a heading design, got the {design.target!r} target"
+            )
+        if not isinstance(library, ForceLibrary) or design.reference not in library.names:
+            raise ValueError(
+                "loss='cosine' needs the design's library (library=...), with its reference term"
+            )
+        k_ref = library.names.index(design.reference)
     columns = tuple(design.feature_names)
-    base = KernelRegression(kernels, columns, 0.0, sparsity, signs, monotone, nonnegative, tol)
+    n_bootstrap = non_negative_int(n_bootstrap, "n_bootstrap")
+    probability(confidence, "confidence")
+
+    def make(value: float) -> KernelRegression:
+        return KernelRegression(
+            kernels, columns, value, sparsity, signs, monotone, nonnegative, tol
+        )
+
     X, y = design.X, design.y
-    base._check_reach(X, columns)
+    make(0.0)._check_reach(X, columns)
     candidates = [smoothness] if np.ndim(smoothness) == 0 else list(smoothness)
     if not candidates:
         raise ValueError("smoothness must be a number or a non-empty sequence of numbers")
@@ -1072,7 +1227,28 @@ def fit_kernels(
     total = group_stats[0]
     for s in group_stats[1:]:
         total = total + s
-    scores = pd.DataFrame(columns=["smoothness", "mse", "sem"])
+
+    def fitted(
+        value: float, stats: _Stats, rows: Any = None, weights: Any = None
+    ) -> KernelRegression:
+        regressor = make(value)._fit_stats(stats)
+        if loss == "cosine":
+            chosen_rows = slice(None) if rows is None else rows
+            regressor._refine_cosine(
+                design.features[chosen_rows], design.headings[chosen_rows], k_ref, weights
+            )
+        return regressor
+
+    def held_out_error(regressor: KernelRegression, test: np.ndarray, held: _Stats) -> float:
+        if loss == "squared":
+            return held.mse(regressor.coef_)
+        coef = np.insert(regressor.coef_, k_ref, 1.0)
+        force = np.einsum("rak,k->ra", design.features[test], coef)
+        norm = np.linalg.norm(force, axis=1) + 1e-12
+        return float(1.0 - np.mean(np.einsum("ra,ra->r", force, design.headings[test]) / norm))
+
+    metric = "mse" if loss == "squared" else "directional_error"
+    scores = pd.DataFrame(columns=["smoothness", metric, "sem"])
     if len(candidates) > 1:
         if isinstance(cv, int | np.integer):
             n_folds = positive_int(cv, "cv")
@@ -1082,14 +1258,14 @@ def fit_kernels(
         else:
             splitter = cv
         folds = []
-        for _train, test in splitter.split(X, y, groups):
+        for train, test in splitter.split(X, y, groups):
             held = _Stats.of(X[test], y[test])
-            folds.append((total - held, held))
+            folds.append((train, test, total - held, held))
         errors = np.array(
             [
                 [
-                    held.mse(base.set_params(smoothness=s)._fit_stats(train).coef_)
-                    for train, held in folds
+                    held_out_error(fitted(s, stats, train), test, held)
+                    for train, test, stats, held in folds
                 ]
                 for s in candidates
             ]
@@ -1100,21 +1276,13 @@ def fit_kernels(
             if errors.shape[1] > 1
             else np.zeros(len(candidates))
         )
-        scores = pd.DataFrame({"smoothness": candidates, "mse": mean, "sem": sem})
+        scores = pd.DataFrame({"smoothness": candidates, metric: mean, "sem": sem})
         chosen = float(candidates[int(np.argmin(mean))])
     else:
         chosen = float(candidates[0])
-    regressor = KernelRegression(
-        kernels, columns, chosen, sparsity, signs, monotone, nonnegative, tol
-    )
-    regressor._fit_stats(total)
+    regressor = fitted(chosen, total)
     boot: dict[tuple[str, str], list] = {key: [] for key in regressor.kernel_coef_}
-    n_bootstrap = non_negative_int(n_bootstrap, "n_bootstrap")
-    probability(confidence, "confidence")
     rng = random_generator(seed)
-    replica = KernelRegression(
-        kernels, columns, chosen, sparsity, signs, monotone, nonnegative, tol
-    )
     grams = np.stack([s.gram for s in group_stats])
     crosses = np.stack([s.cross for s in group_stats])
     yys = np.array([s.yy for s in group_stats])
@@ -1129,7 +1297,9 @@ def fit_kernels(
             float(counts @ yys),
             float(counts @ sizes),
         )
-        replica._fit_stats(stats)
+        row_weights = counts[codes]
+        used = np.flatnonzero(row_weights > 0)
+        replica = fitted(chosen, stats, used, row_weights[used])
         for key, value in replica.kernel_coef_.items():
             boot[key].append(value)
     bootstrap = {
@@ -1139,9 +1309,23 @@ def fit_kernels(
     return KernelFit(kernels, regressor, columns, scores, bootstrap, float(confidence))
 
 
-def heldout_rmse(regressor: KernelRegression, design: DesignMatrix) -> float:
-    """Root-mean-square error of a fitted :class:`KernelRegression` on a design's rows."""
-    residual = design.y - regressor.predict(design.X)
+def heldout_rmse(estimator: Any, design: DesignMatrix) -> float:
+    """Root-mean-square error of a fitted estimator on a design's rows: ``y - X c``.
+
+    ``estimator`` is a :class:`KernelRegression` or any regressor of :mod:`forcefit.regressors`
+    (``predict(X)``) fitted on designs of the same library (held-out instances, say), or the
+    coefficients of the design's columns.
+    """
+    if hasattr(estimator, "predict"):
+        prediction = estimator.predict(design.X)
+    else:
+        coef = np.asarray(estimator, dtype=float)
+        if coef.shape != (design.X.shape[1],):
+            raise ValueError(
+                f"estimator must be fitted or {design.X.shape[1]} coefficients, got shape {coef.shape}"
+            )
+        prediction = design.X @ coef
+    residual = design.y - prediction
     return float(np.sqrt(np.mean(residual**2)))
 
 
