@@ -48,7 +48,7 @@ from sklearn.preprocessing import StandardScaler
 from dogsim._typing import Actions, IntArray, Observations
 from dogsim.demos import STOPPED_CHOICES, Demonstrations, collect_demonstrations, label_states
 from dogsim.encodings import get_encoding
-from dogsim.env import HerdingConfig, HerdingState
+from dogsim.env import SETUPS, HerdingConfig, HerdingState
 from forcefit.validation import (
     Check,
     non_negative_int,
@@ -490,8 +490,9 @@ def dagger(
     expert: Any = None,
     stopped: str = "keep",
     config: HerdingConfig | None = None,
-    max_steps: int = 500,
+    max_steps: int | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
+    start_episode: int | None = None,
 ) -> DAggerResult:
     """DAgger: the learner drives, the expert labels what it sees, aggregate, refit; ``rounds`` times.
 
@@ -529,9 +530,13 @@ def dagger(
     stopped : {"keep", "skip"}, default "keep"
         As in :func:`dogsim.demos.collect_demonstrations`.
     config : HerdingConfig, optional
-    max_steps : int, default 500
+    max_steps : int, optional
+        Default the configuration's ``max_steps``.
     progress : callable, optional
         Called with each round's history entry.
+    start_episode : int, optional
+        The first episode index of round 1 (default: one past the demonstrations' largest
+        with ``seed``).
 
     Returns
     -------
@@ -564,6 +569,8 @@ def dagger(
             progress(history[-1])
     own = demonstrations.episode[demonstrations.seed == seed]
     start = int(own.max()) + 1 if own.size else 0
+    if start_episode is not None:
+        start = non_negative_int(start_episode, "start_episode")
     data = demonstrations
     warm = policy.get_params()["warm_start"], policy.get_params()["max_iter"]
     try:
@@ -608,6 +615,20 @@ def dagger(
 
 
 # -- epoch schedules and training recipes ------------------------------------------------------
+
+
+def setup_config(setup: str, decisions: int = 500) -> HerdingConfig:
+    """The named setup (:meth:`dogsim.env.HerdingConfig.named`) with at most ``decisions`` actions.
+
+    ``max_steps`` becomes ``decisions * action_repeat``: 500 actions are 500 steps in chapter 2
+    and 1,500 in chapter 3.
+
+    >>> setup_config("chapter3").max_steps, setup_config("chapter2", 40).max_steps
+    (1500, 40)
+    """
+    config = HerdingConfig.named(setup)
+    return config.replace(max_steps=positive_int(decisions, "decisions") * config.action_repeat)
+
 
 #: the epoch schedules of :func:`training_epochs`
 SCHEDULES = ("fixed", "equal_updates")
@@ -691,6 +712,10 @@ class CloningRecipe:
         Flock size of the learner's DAgger episodes (N_train).
     dagger_episodes : int, default 40
     dagger_epochs : int, default 5
+    setup : {"chapter2", "chapter3"}, default "chapter2"
+        The task (:meth:`dogsim.env.HerdingConfig.named`); ``max_steps`` counts its decisions
+        (actions), so 500 is the thesis's 500 actions in either (1,500 simulator steps in
+        chapter 3, where an action lasts 3).
 
     Examples
     --------
@@ -715,6 +740,7 @@ class CloningRecipe:
     dagger_sheep: int | None = None
     dagger_episodes: int = 40
     dagger_epochs: int = 5
+    setup: str = "chapter2"
 
     def __post_init__(self) -> None:
         get_encoding(self.encoding)
@@ -725,7 +751,12 @@ class CloningRecipe:
         for name in ("epochs", "dagger_sheep"):
             optional(positive_int)(getattr(self, name), name)
         one_of(STOPPED_CHOICES)(self.stopped, "stopped")
+        one_of(SETUPS)(self.setup, "setup")
         object.__setattr__(self, "hidden_layer_sizes", _layer_sizes(self.hidden_layer_sizes, "hidden_layer_sizes"))
+
+    def config(self) -> HerdingConfig:
+        """The task of the demonstrations and DAgger episodes: the setup, ``max_steps`` decisions long."""
+        return setup_config(self.setup, self.max_steps)
 
     @property
     def plain(self) -> CloningRecipe:
@@ -736,7 +767,7 @@ class CloningRecipe:
         """The heuristic's demonstrations the policy is trained on (in its encoding)."""
         return collect_demonstrations(
             self.n_sheep, self.n_demos, self.seed, encoding=self.encoding, stopped=self.stopped,
-            max_steps=self.max_steps,
+            config=self.config(),
         )
 
     def policy(self) -> BCPolicy:
@@ -781,12 +812,254 @@ class CloningRecipe:
         return dagger(
             policy, demonstrations, rounds=self.dagger_rounds, n_sheep=self.dagger_sheep or self.n_sheep,
             episodes_per_round=self.dagger_episodes, epochs=self.dagger_epochs, seed=self.seed,
-            stopped=self.stopped, max_steps=self.max_steps, progress=progress,
+            stopped=self.stopped, config=self.config(), progress=progress,
         )
+
+
+# -- curriculum ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CurriculumStage:
+    """One stage of a curriculum (:func:`train_curriculum`): a flock size, a start spread, and how much teaching.
+
+    Parameters
+    ----------
+    n_sheep : int
+        Flock size of the stage's demonstrations and DAgger episodes.
+    n_demos : int, default 0
+        The expert's demonstration episodes in this stage.
+    dagger_rounds : int, default 0
+        DAgger rounds after them (the learner drives with ``n_sheep`` sheep, the expert labels).
+        A stage needs demonstrations or DAgger rounds (or both).
+    start_spread : float or None, default None
+        Half-width of the square the sheep start in (:func:`stage_config`); None: the setup's.
+    epochs : int or None, default None
+        Epochs of training after the stage's demonstrations, on everything collected so far
+        (None: the policy's default, :func:`default_epochs`).
+
+    Examples
+    --------
+    >>> CurriculumStage(n_sheep=0, n_demos=5)
+    Traceback (most recent call last):
+        ...
+    ValueError: n_sheep must be a positive integer, got 0
+    """
+
+    n_sheep: int
+    n_demos: int = 0
+    dagger_rounds: int = 0
+    start_spread: float | None = None
+    epochs: int | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "n_sheep", positive_int(self.n_sheep, "n_sheep"))
+        object.__setattr__(self, "n_demos", non_negative_int(self.n_demos, "n_demos"))
+        object.__setattr__(self, "dagger_rounds", non_negative_int(self.dagger_rounds, "dagger_rounds"))
+        object.__setattr__(self, "start_spread", optional(positive_number)(self.start_spread, "start_spread"))
+        object.__setattr__(self, "epochs", optional(positive_int)(self.epochs, "epochs"))
+        if not self.n_demos and not self.dagger_rounds:
+            raise ValueError(
+                f"a curriculum stage needs demonstrations or DAgger rounds, got n_demos=0 and dagger_rounds=0 "
+                f"(stage with {self.n_sheep} sheep)"
+            )
+
+
+def stage_config(config: HerdingConfig, start_spread: float | None) -> HerdingConfig:
+    """``config`` with the sheep starting in a square of half-width ``start_spread``.
+
+    Under a setup that draws the flock's centre (:attr:`dogsim.env.HerdingConfig.start_spread`,
+    chapter 3) the half-width replaces its own; otherwise the start square keeps its centre (the
+    middle of ``[start_low, start_high]``) and gets side ``2 start_spread``. None: ``config``.
+
+    Raises
+    ------
+    ValueError
+        When the start square leaves the field, naming the spread.
+    """
+    if start_spread is None:
+        return config
+    spread = positive_number(start_spread, "start_spread")
+    if config.start_spread is not None:
+        return config.replace(start_spread=spread)
+    f = config.flock
+    middle = 0.5 * (f.start_low + f.start_high)
+    low, high = middle - spread, middle + spread
+    if low < 0.0 or high > f.field_size:
+        raise ValueError(
+            f"start_spread {spread:g} puts the start square at [{low:g}, {high:g}]^2, outside the field "
+            f"[0, {f.field_size:g}]^2: it must be at most {min(middle, f.field_size - middle):g}"
+        )
+    return config.replace(flock={"start_low": low, "start_high": high})
+
+
+def parse_curriculum(text: str, n_demos: int | None = None, dagger_rounds: int = 0) -> list[CurriculumStage]:
+    """Stages from their command-line form: ``"5,10,25"`` or ``"5:10,10:10,25:20:40"``.
+
+    Each comma-separated item is ``N[:DEMOS[:SPREAD]]``: the flock size, the stage's
+    demonstrations (default: ``n_demos`` split as evenly as possible over the stages, earlier
+    stages first) and the start spread (:func:`stage_config`). Every stage gets
+    ``dagger_rounds`` DAgger rounds.
+
+    Examples
+    --------
+    >>> [(s.n_sheep, s.n_demos) for s in parse_curriculum("5,10,25", n_demos=10)]
+    [(5, 4), (10, 3), (25, 3)]
+    >>> parse_curriculum("")
+    Traceback (most recent call last):
+        ...
+    ValueError: curriculum must list at least one stage (N[:DEMOS[:SPREAD]], comma-separated), got ''
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise ValueError(f"curriculum must list at least one stage (N[:DEMOS[:SPREAD]], comma-separated), got {text!r}")
+    items = [item.strip() for item in text.split(",")]
+    parsed: list[tuple[int, int | None, float | None]] = []
+    for item in items:
+        parts = item.split(":")
+        if not item or len(parts) > 3:
+            raise ValueError(f"a curriculum stage must read N[:DEMOS[:SPREAD]], got {item!r} in {text!r}")
+        try:
+            sheep = int(parts[0])
+            demos = int(parts[1]) if len(parts) > 1 and parts[1] else None
+            spread = float(parts[2]) if len(parts) > 2 and parts[2] else None
+        except ValueError:
+            raise ValueError(f"a curriculum stage must read N[:DEMOS[:SPREAD]] with numbers, got {item!r}") from None
+        parsed.append((sheep, demos, spread))
+    missing = [k for k, (_, d, _) in enumerate(parsed) if d is None]
+    shares: dict[int, int] = {}
+    if missing:
+        if n_demos is None:
+            raise ValueError(f"the curriculum {text!r} gives no demonstrations for some stages: give n_demos (--demos)")
+        n_demos = positive_int(n_demos, "n_demos")
+        base, extra = divmod(n_demos, len(missing))
+        shares = {k: base + (1 if j < extra else 0) for j, k in enumerate(missing)}
+    return [
+        CurriculumStage(n_sheep=sheep, n_demos=shares.get(k, demos or 0), dagger_rounds=dagger_rounds, start_spread=spread)
+        for k, (sheep, demos, spread) in enumerate(parsed)
+    ]
+
+
+def _check_stages(stages: Any) -> list[CurriculumStage]:
+    if isinstance(stages, str):
+        return parse_curriculum(stages)
+    if not isinstance(stages, Sequence) or len(stages) == 0:
+        raise ValueError(f"stages must be a non-empty sequence of CurriculumStage, got {stages!r}")
+    out = []
+    for k, stage in enumerate(stages):
+        if isinstance(stage, dict):
+            stage = CurriculumStage(**stage)
+        if not isinstance(stage, CurriculumStage):
+            raise TypeError(f"stages[{k}] must be a CurriculumStage, got {type(stage).__name__}")
+        out.append(stage)
+    return out
+
+
+def train_curriculum(
+    policy: BCPolicy,
+    stages: Sequence[CurriculumStage] | str,
+    *,
+    seed: int = 0,
+    config: HerdingConfig | None = None,
+    episodes_per_round: int = 40,
+    dagger_epochs: int = 5,
+    stopped: str = "keep",
+    max_steps: int | None = None,
+    progress: Callable[[dict[str, Any]], None] | None = None,
+) -> DAggerResult:
+    """Train ``policy`` through a curriculum: stage after stage, from few sheep to many (thesis 5.2).
+
+    In every stage the expert demonstrates ``stage.n_demos`` episodes with ``stage.n_sheep``
+    sheep starting within ``stage.start_spread`` (:func:`stage_config`), the demonstrations are
+    added to everything collected before, and the policy is trained ``stage.epochs`` epochs on
+    all of it, continuing from its weights (warm start; the first stage starts afresh unless
+    ``policy`` is fitted already); then ``stage.dagger_rounds`` DAgger rounds with that flock
+    (:func:`dagger`, ``episodes_per_round`` episodes, ``dagger_epochs`` epochs each).
+
+    Every stage's episodes are new episodes of ``seed``: the demonstrations of stage k are the
+    episode indices after all those used before (demonstrations and DAgger alike).
+
+    Parameters
+    ----------
+    policy : BCPolicy
+    stages : sequence of CurriculumStage (or dicts of their fields), or str
+        The schedule; a string is read by :func:`parse_curriculum` (every stage must then give
+        its demonstrations).
+    seed : int, default 0
+    config : HerdingConfig, optional
+        The setup (default chapter 2's).
+    episodes_per_round, dagger_epochs : int, default 40, 5
+    stopped : {"keep", "skip"}, default "keep"
+    max_steps : int, optional
+        Default the configuration's.
+    progress : callable, optional
+        Called with each history entry.
+
+    Returns
+    -------
+    DAggerResult
+        The policy, everything it was trained on, and one history entry per stage's
+        demonstrations (``stage``, ``n_sheep``, ``start_spread``, ``new_samples``,
+        ``n_samples``, ``epochs``, ``seconds``) and per DAgger round (as :func:`dagger`'s, with
+        ``stage``).
+
+    Examples
+    --------
+    >>> stages = [CurriculumStage(5, n_demos=2, epochs=1), CurriculumStage(10, n_demos=2, epochs=1)]
+    >>> result = train_curriculum(BCPolicy(random_state=0), stages, max_steps=40)
+    >>> [(h["stage"], h["n_sheep"]) for h in result.history], result.policy.n_iter_
+    ([(0, 5), (1, 10)], 2)
+    """
+    if not isinstance(policy, BCPolicy):
+        raise TypeError(f"policy must be a BCPolicy, got {type(policy).__name__}")
+    stages = _check_stages(stages)
+    seed = non_negative_int(seed, "seed")
+    config = HerdingConfig() if config is None else config
+    configs = [stage_config(config, stage.start_spread) for stage in stages]  # every spread checked first
+    one_of(STOPPED_CHOICES)(stopped, "stopped")
+    history: list[dict[str, Any]] = []
+    data: Demonstrations | None = None
+    next_episode = 0
+    saved = policy.get_params()["warm_start"], policy.get_params()["max_iter"]
+    try:
+        for k, (stage, stage_cfg) in enumerate(zip(stages, configs)):
+            if stage.n_demos:
+                began = time.perf_counter()
+                demos = collect_demonstrations(
+                    stage.n_sheep, seed=seed, encoding=policy.encoding, stopped=stopped, config=stage_cfg,
+                    max_steps=max_steps, episodes=range(next_episode, next_episode + stage.n_demos),
+                )
+                next_episode += stage.n_demos
+                data = demos if data is None else data + demos
+                epochs = stage.epochs if stage.epochs is not None else (saved[1] or default_epochs(policy.encoding))
+                policy.set_params(warm_start=hasattr(policy, "pipeline_"), max_iter=epochs)
+                policy.fit(data)
+                entry = {"stage": k, "kind": "demonstrations", "n_sheep": stage.n_sheep,
+                         "start_spread": stage.start_spread, "new_samples": len(demos), "n_samples": len(data),
+                         "epochs": epochs, "seconds": time.perf_counter() - began}
+                history.append(entry)
+                if progress is not None:
+                    progress(entry)
+            if stage.dagger_rounds:
+                if data is None:
+                    raise ValueError(f"stage {k} has DAgger rounds but no demonstrations were given before it")
+                result = dagger(
+                    policy, data, rounds=stage.dagger_rounds, n_sheep=stage.n_sheep,
+                    episodes_per_round=episodes_per_round, epochs=dagger_epochs, seed=seed, stopped=stopped,
+                    config=stage_cfg, max_steps=max_steps, start_episode=next_episode,
+                    progress=None if progress is None else (lambda h, k=k: progress({**h, "stage": k})),
+                )
+                next_episode += stage.dagger_rounds * episodes_per_round
+                data = result.demonstrations
+                history += [{**h, "stage": k, "kind": "dagger"} for h in result.history]
+    finally:
+        policy.set_params(warm_start=saved[0], max_iter=saved[1])
+    assert data is not None  # the first stage has demonstrations or failed above
+    return DAggerResult(policy, data, history)
 
 
 __all__ = [
     "CLASSES",
+    "CurriculumStage",
     "SAVE_FORMAT",
     "SAVE_FORMAT_VERSION",
     "DEFAULT_EPOCHS",
@@ -796,5 +1069,9 @@ __all__ = [
     "DAggerResult",
     "dagger",
     "default_epochs",
+    "parse_curriculum",
+    "setup_config",
+    "stage_config",
+    "train_curriculum",
     "training_epochs",
 ]

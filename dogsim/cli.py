@@ -18,13 +18,13 @@ registers itself there. Policies are resolved by :func:`dogsim.policies.load_pol
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from dogsim.env import HerdingConfig
-from dogsim.flock import FlockParams
+from dogsim.env import SETUPS, HerdingConfig
 from dogsim.policies import load_policy
 from dogsim.render import animate_episode, plot_episode, pyplot
 from dogsim.runner import run
@@ -42,18 +42,26 @@ _non_negative_int = argument_type(non_negative_int, int)
 _number = argument_type(finite_number)
 
 
-def _add_task_arguments(parser: argparse.ArgumentParser) -> None:
+def _add_task_arguments(parser: argparse.ArgumentParser, sheep_required: bool = True) -> None:
     """The herding task's options, shared by the subcommands."""
-    parser.add_argument("--sheep", type=_positive_int, required=True, help="number of sheep N")
+    parser.add_argument("--sheep", type=_positive_int, required=sheep_required, help="number of sheep N")
     parser.add_argument("--seed", type=_non_negative_int, default=0, help="root seed (default 0)")
     parser.add_argument(
-        "--max-steps", type=_positive_int, default=500, help="time limit of an episode (default 500)"
+        "--setup", choices=SETUPS, default="chapter2",
+        help="the task: chapter2 (the thesis's chapter 2 field, the default) or chapter3 (the setup of "
+        "its chapter 3 experiments, shepherd_gym's: HerdingConfig.thesis_chapter3())",
     )
     parser.add_argument(
-        "--goal", type=_number, nargs=2, metavar=("X", "Y"), default=(0.0, 0.0),
-        help="goal position in the field [0, 300]^2 (default 0 0)",
+        "--max-steps", type=_positive_int, default=None,
+        help="time limit of an episode in simulator steps (default: the setup's, 500 in chapter2, "
+        "1500 = 500 actions of 3 steps in chapter3)",
     )
-    parser.add_argument("--goal-radius", type=_number, default=10.0, help="success radius (default 10)")
+    parser.add_argument(
+        "--goal", type=_number, nargs=2, metavar=("X", "Y"), default=None,
+        help="goal position in the field (default: the setup's, 0 0)",
+    )
+    parser.add_argument("--goal-radius", type=_number, default=None,
+                        help="success radius (default: the setup's, 10 in chapter2, 1 in chapter3)")
     parser.add_argument(
         "--n-neighbours", type=_positive_int, default=None,
         help="attract each sheep to the centre of its n nearest neighbours (default: global centre)",
@@ -61,13 +69,17 @@ def _add_task_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> HerdingConfig:
-    """The :class:`HerdingConfig` that the task options describe."""
-    return HerdingConfig(
-        flock=FlockParams(n_neighbours=args.n_neighbours),
-        goal=tuple(args.goal),
-        goal_radius=args.goal_radius,
-        max_steps=args.max_steps,
-    )
+    """The :class:`HerdingConfig` that the task options describe (``--setup`` and its changes)."""
+    config = HerdingConfig.named(getattr(args, "setup", "chapter2"))
+    changes: dict[str, Any] = {}
+    if args.n_neighbours is not None:
+        changes["flock"] = {"n_neighbours": args.n_neighbours}
+    if args.goal is not None:
+        changes["goal"] = tuple(args.goal)
+    for name in ("goal_radius", "max_steps"):
+        if getattr(args, name) is not None:
+            changes[name] = getattr(args, name)
+    return config.replace(**changes) if changes else config
 
 
 # -- evaluate ------------------------------------------------------------------------------
@@ -162,8 +174,14 @@ def _configure_train(parser: argparse.ArgumentParser) -> None:
     from dogsim.demos import STOPPED_CHOICES
     from dogsim.encodings import ENCODINGS
 
-    _add_task_arguments(parser)
+    _add_task_arguments(parser, sheep_required=False)
     parser.add_argument("--demos", type=_positive_int, default=125, help="demonstration episodes (default 125)")
+    parser.add_argument(
+        "--curriculum", metavar="N[:DEMOS[:SPREAD]],...", default=None,
+        help="train through stages of growing flocks instead (dogsim.bc.train_curriculum): e.g. 5,10,25 "
+        "splits --demos over flocks of 5, 10 and 25 sheep; 5:10:20 gives a stage 10 demonstrations "
+        "with the sheep starting within +-20; --dagger gives every stage that many DAgger rounds",
+    )
     parser.add_argument(
         "--encoding", choices=sorted(ENCODINGS), default="thesis", help="what the policy observes (default thesis)"
     )
@@ -205,6 +223,11 @@ def _train(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"[dogsim train] {message}", file=sys.stderr, flush=True)
 
+    if args.curriculum is not None:
+        return _train_curriculum(args, config, say, started)
+    if args.sheep is None:
+        raise ValueError("--sheep is required (unless --curriculum gives the flock sizes)")
+
     demos = collect_demonstrations(
         args.sheep, args.demos, args.seed, encoding=args.encoding, stopped=args.stopped,
         config=config, max_steps=args.max_steps,
@@ -242,6 +265,42 @@ def _train(args: argparse.Namespace) -> int:
         print(
             f"policy ({args.encoding} encoding, {policy.n_iter_} epochs, {args.dagger} DAgger rounds, "
             f"{policy.n_samples_fit_} samples) written to {args.output} in {summary['seconds']:.1f} s"
+        )
+    return 0
+
+
+def _train_curriculum(args: argparse.Namespace, config: Any, say: Callable[[str], None], started: float) -> int:
+    import time
+
+    from dogsim.bc import BCPolicy, parse_curriculum, train_curriculum
+
+    stages = parse_curriculum(args.curriculum, args.demos, args.dagger)
+    policy = BCPolicy(encoding=args.encoding, max_iter=args.epochs, random_state=args.seed)
+    result = train_curriculum(
+        policy, stages, seed=args.seed, config=config, episodes_per_round=args.dagger_episodes,
+        dagger_epochs=args.dagger_epochs, stopped=args.stopped, max_steps=args.max_steps,
+        progress=lambda h: say(
+            f"stage {h['stage']} ({h['n_sheep']} sheep): {h.get('kind', 'dagger')}, {h['n_samples']} samples "
+            f"({h['seconds']:.1f} s)"
+        ),
+    )
+    result.policy.save(args.output)
+    summary = {
+        "output": args.output,
+        "encoding": args.encoding,
+        "curriculum": [dataclasses.asdict(stage) for stage in stages],
+        "seed": args.seed,
+        "n_samples": int(result.policy.n_samples_fit_),
+        "epochs": int(result.policy.n_iter_),
+        "history": result.history,
+        "seconds": time.perf_counter() - started,
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"policy ({args.encoding} encoding, curriculum {args.curriculum}, {result.policy.n_iter_} epochs, "
+            f"{result.policy.n_samples_fit_} samples) written to {args.output} in {summary['seconds']:.1f} s"
         )
     return 0
 

@@ -293,7 +293,7 @@ def label_states(
     beta: float = 0.0,
     stopped: str = "keep",
     config: HerdingConfig | None = None,
-    max_steps: int = 500,
+    max_steps: int | None = None,
     round: int = 0,
 ) -> tuple[Demonstrations, RunResult]:
     """Run episodes under ``driver`` and label every state it visits with the expert's action.
@@ -319,7 +319,8 @@ def label_states(
     stopped : {"keep", "skip"}, default "keep"
         Keep or leave out the states in which the expert stands still.
     config : HerdingConfig, optional
-    max_steps : int, default 500
+    max_steps : int, optional
+        Replaces ``config.max_steps`` (default the configuration's).
     round : int, default 0
         Stored in :attr:`Demonstrations.round`.
 
@@ -350,7 +351,9 @@ def label_states(
         has_direction = np.einsum("bk,bk->b", command.direction, command.direction) > 0.0
         return has_direction & ~moving
 
-    config = (HerdingConfig() if config is None else config).replace(max_steps=positive_int(max_steps, "max_steps"))
+    config = HerdingConfig() if config is None else config
+    if max_steps is not None:
+        config = config.replace(max_steps=positive_int(max_steps, "max_steps"))
     result = run(
         driver,
         n_sheep,
@@ -392,7 +395,7 @@ def collect_demonstrations(
     expert: Any = None,
     discrete: bool = True,
     config: HerdingConfig | None = None,
-    max_steps: int = 500,
+    max_steps: int | None = None,
 ) -> Demonstrations:
     """Demonstrations of the expert: it drives, and every state it acts in is a sample.
 
@@ -418,8 +421,9 @@ def collect_demonstrations(
         (stop rule and all) and only the labels are snapped (see the module docstring for why
         that trains a far worse clone).
     config : HerdingConfig, optional
-    max_steps : int, default 500
-        Each demonstration runs until the flock reaches the goal or this many steps.
+    max_steps : int, optional
+        Each demonstration runs until the flock reaches the goal or this many steps (default
+        the configuration's ``max_steps``, 500 for the chapter 2 task).
 
     Returns
     -------

@@ -1117,6 +1117,7 @@ __all__ = [
     "ACTION_VECTORS",
     "ENV_ID",
     "OBSERVATION_NAMES",
+    "SETUPS",
     "HerdingConfig",
     "HerdingEnv",
     "HerdingSimulation",
@@ -1124,5 +1125,6 @@ __all__ = [
     "episode_rng",
     "initial_dog_headings",
     "observe",
+    "scattered_flock",
     "snap_to_action",
 ]

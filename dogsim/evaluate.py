@@ -198,7 +198,7 @@ def evaluate(
     n_sheep: int,
     n_episodes: int = 125,
     seed: int = 0,
-    max_steps: int = 500,
+    max_steps: int | None = None,
     config: HerdingConfig | None = None,
     progress: Any = None,
 ) -> EvaluationResult:
@@ -214,8 +214,9 @@ def evaluate(
     n_episodes : int, default 125
         Episodes 0..n_episodes-1 of ``seed``.
     seed : int, default 0
-    max_steps : int, default 500
-        The time limit (replaces ``config.max_steps``).
+    max_steps : int, optional
+        The time limit in simulator steps (replaces ``config.max_steps``; default the
+        configuration's, 500 for the thesis's chapter 2 task).
     config : HerdingConfig, optional
     progress : callable, optional
         ``progress(steps_done, n_running)`` after every step.
@@ -226,8 +227,10 @@ def evaluate(
     """
     n_sheep = positive_int(n_sheep, "n_sheep")
     n_episodes = positive_int(n_episodes, "n_episodes")
-    max_steps = positive_int(max_steps, "max_steps")
-    config = (HerdingConfig() if config is None else config).replace(max_steps=max_steps)
+    config = HerdingConfig() if config is None else config
+    if max_steps is not None:
+        config = config.replace(max_steps=positive_int(max_steps, "max_steps"))
+    max_steps = config.max_steps
     result = run(policy, n_sheep, n_episodes, seed, config=config, progress=progress)
     name = policy if isinstance(policy, str) else repr(policy)
     return EvaluationResult(

@@ -267,3 +267,56 @@ def test_a_recipe_trains_its_steps_and_dagger_goes_on_from_its_saved_plain_stage
         CloningRecipe(dagger_rounds=-1)
     with pytest.raises(ValueError, match="encoding must be one of"):
         CloningRecipe(encoding="polar")
+
+
+# -- curriculum ----------------------------------------------------------------------------------
+
+
+def test_a_curriculum_trains_stage_after_stage_on_new_episodes_warm():
+    from dogsim.bc import CurriculumStage, train_curriculum
+
+    stages = [CurriculumStage(4, n_demos=2, epochs=1, start_spread=10.0),
+              CurriculumStage(8, n_demos=2, epochs=2, dagger_rounds=1)]
+    result = train_curriculum(BCPolicy(random_state=0), stages, max_steps=30, episodes_per_round=2, dagger_epochs=1)
+    d = result.demonstrations
+    assert sorted(set(d.n_sheep.tolist())) == [4, 8]
+    # stage 0: episodes 0-1, stage 1: episodes 2-3, its DAgger round: episodes 4-5; no reuse
+    assert sorted(set(d.episode[d.n_sheep == 4].tolist())) == [0, 1]
+    assert sorted(set(d.episode[d.n_sheep == 8].tolist())) == [2, 3, 4, 5]
+    assert result.policy.n_iter_ == 1 + 2 + 1
+    assert [(h["stage"], h["kind"]) for h in result.history] == [(0, "demonstrations"), (1, "demonstrations"), (1, "dagger")]
+    # the first stage's sheep started within +-10 of the start square's middle (112.5)
+    first = d.select((d.n_sheep == 4) & (d.step == 0)).observations[:, 2:4]  # the furthest sheep
+    assert (np.abs(first - 112.5) <= 10.0).all()
+
+
+def test_curriculum_bad_input_names_the_value():
+    from dogsim.bc import CurriculumStage, parse_curriculum, stage_config, train_curriculum
+
+    with pytest.raises(ValueError, match="curriculum must list at least one stage"):
+        parse_curriculum("")
+    with pytest.raises(ValueError, match="stages must be a non-empty sequence"):
+        train_curriculum(BCPolicy(), [])
+    with pytest.raises(ValueError, match="n_sheep must be a positive integer, got 0"):
+        parse_curriculum("0,10", n_demos=4)
+    with pytest.raises(ValueError, match="needs demonstrations or DAgger rounds, got n_demos=0"):
+        CurriculumStage(10, n_demos=0)
+    with pytest.raises(ValueError, match="n_demos must be a non-negative integer, got -2"):
+        parse_curriculum("5:-2")
+    with pytest.raises(ValueError, match=r"start_spread 200 puts the start square at \[-87.5, 312.5\]\^2, outside the field"):
+        stage_config(HerdingConfig(), 200.0)
+    with pytest.raises(ValueError, match=r"start_spread must be at most half the field's side \(200\).*got 250"):
+        stage_config(HerdingConfig.thesis_chapter3(), 250.0)
+    with pytest.raises(ValueError, match="N\\[:DEMOS\\[:SPREAD\\]\\] with numbers, got 'five'"):
+        parse_curriculum("five,10", n_demos=4)
+
+
+def test_dogsim_train_takes_a_curriculum(tmp_path, capsys):
+    out = tmp_path / "dog.joblib"
+    code = main(["train", "--curriculum", "4:1,6:1", "--epochs", "1", "--max-steps", "20", "-o", str(out),
+                 "--json", "--quiet"])
+    assert code == 0 and out.exists()
+    import json
+
+    summary = json.loads(capsys.readouterr().out)
+    assert [s["n_sheep"] for s in summary["curriculum"]] == [4, 6] and summary["epochs"] == 2
