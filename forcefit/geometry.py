@@ -76,7 +76,14 @@ from typing import Any
 import numpy as np
 
 from forcefit._typing import AgentMask, AgentVectors, BatchVectors, FloatArray
-from forcefit.neighbours import Method, Pairs, find_pairs, nearest_neighbours, unit_vectors
+from forcefit.neighbours import (
+    Method,
+    Pairs,
+    find_pairs,
+    find_pairs_between,
+    nearest_neighbours,
+    unit_vectors,
+)
 
 
 class NoSymbolicForm(TypeError):
@@ -119,6 +126,9 @@ class Scene:
     followers_previous_velocity : ndarray of shape (n_batch, n_followers, 2), optional
         The followers' velocity over the step before (for :meth:`group_heading`); defaults to
         ``previous_velocity`` when ``followers`` is not given.
+    history : History, optional
+        The followers' and the herder's states at other frames, for terms with a reaction
+        delay (:meth:`delayed`).
 
     Examples
     --------
@@ -147,6 +157,10 @@ class Scene:
         "_followers",
         "_followers_previous_velocity",
         "_cache",
+        "_cache",
+        "history",
+        "_others",
+        "valid",
     )
 
     def __init__(
@@ -159,6 +173,7 @@ class Scene:
         neighbour_method: Method = "auto",
         followers: AgentVectors | None = None,
         followers_previous_velocity: AgentVectors | None = None,
+        history: History | None = None,
     ) -> None:
         positions = np.asarray(positions, dtype=float)
         if positions.ndim != 3 or positions.shape[-1] != 2:
@@ -209,7 +224,64 @@ class Scene:
         self.neighbour_method = neighbour_method
         self._followers = followers
         self._followers_previous_velocity = followers_previous_velocity
-        self._cache: dict[str, Any] = {}
+        self._cache: dict[Any, Any] = {}
+        if history is not None and not isinstance(history, History):
+            raise TypeError(f"history must be a forcefit.geometry.History, got {type(history).__name__}")
+        self.history = history
+        #: the scene of the other agents and the herder as a delayed term sees them (None: this one)
+        self._others: Scene | None = None
+        #: which batch rows have the delayed state (None: every row)
+        self.valid: np.ndarray | None = None
+
+    @property
+    def others(self) -> Scene:
+        """The scene whose followers are the neighbours and whose herder is the herder.
+
+        The scene itself, except for a :meth:`delayed` view, where it is the others' state some
+        frames earlier (or later).
+        """
+        return self if self._others is None else self._others
+
+    def delayed(self, delay: int, term: str = "term") -> Scene:
+        """The scene as a term with a reaction delay sees it (cached per delay).
+
+        The focal agents keep their own state (positions, previous velocity); the neighbours'
+        positions, previous velocities and moving flags and the herder's position are read
+        ``delay`` frames earlier (later for a negative delay) from :attr:`history`. Rows without
+        that state (near an instance's edges) are marked in ``valid``; the term's features there
+        are NaN (:meth:`forcefit.terms.ForceTerm.__call__`).
+
+        Parameters
+        ----------
+        delay : int
+            Frames; 0 returns the scene itself.
+        term : str
+            The name of the term asking (for the error when there is no history).
+        """
+        delay = int(delay)
+        if delay == 0:
+            return self
+        key = ("delayed", delay)
+        if key not in self._cache:
+            if self.history is None:
+                when = "earlier" if delay > 0 else "later"
+                raise ValueError(
+                    f"the term {term!r} reads the others' state {abs(delay)} frame(s) {when} "
+                    "(delay), but the scene has no history of other frames (a Scene built by "
+                    "ForceLibrary.design or given history=)"
+                )
+            source, valid = self.history.at(delay, term)
+            view = Scene(
+                self.positions,
+                self.previous_velocity,
+                herder=source.herder,
+                moving=self._moving,
+                neighbour_method=self.neighbour_method,
+            )
+            view._others = source
+            view.valid = valid
+            self._cache[key] = view
+        return self._cache[key]
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -261,11 +333,20 @@ class Scene:
         return self._cache["present"]
 
     def pairs(self, radius: float) -> Pairs:
-        """Directed neighbour pairs closer than ``radius`` (cached; a larger search is reused)."""
+        """Directed neighbour pairs closer than ``radius`` (cached; a larger search is reused).
+
+        For a :meth:`delayed` view, the pairs from each focal agent to the other agents'
+        delayed positions.
+        """
         cached: Pairs | None = self._cache.get("pairs")
         if cached is not None and radius <= cached.radius:
             return cached.within(radius)
-        pairs = find_pairs(self.positions, radius, method=self.neighbour_method)
+        if self._others is None:
+            pairs = find_pairs(self.positions, radius, method=self.neighbour_method)
+        else:
+            pairs = find_pairs_between(
+                self.positions, self._others.positions, radius, method=self.neighbour_method
+            )
         self._cache["pairs"] = pairs
         return pairs
 
@@ -355,6 +436,112 @@ def centre_of_present(points: AgentVectors) -> BatchVectors:
     centre = np.full((points.shape[0], 2), np.nan)
     np.divide(total, count[:, None], out=centre, where=count[:, None] > 0)
     return centre
+class History:
+    """The followers' (and the herder's) states over time, for terms with a reaction delay.
+
+    A :class:`Scene` holds one moment per batch row; a term with ``delay = d``
+    (:class:`forcefit.terms.ForceTerm`) reads the other agents' state at ``time - d`` of each
+    row's track from here (:meth:`Scene.delayed`). Design matrices
+    (:meth:`forcefit.library.ForceLibrary.design`) hold one track per instance, with the
+    instance's frames as times; a simulation holds one track per episode.
+
+    Parameters
+    ----------
+    positions : ndarray of shape (n_tracks, n_times, n_agents, 2)
+    previous_velocity : ndarray of shape (n_tracks, n_times, n_agents, 2), optional
+        The step that led to each state (NaN where there is none, as at an instance's first frame).
+    herder : ndarray of shape (n_tracks, n_times, 2), optional
+    moving : ndarray of bool, shape (n_tracks, n_times, n_agents), optional
+        Defaults to a non-zero previous velocity.
+    track, time : ndarray of int, shape (n_batch,)
+        The track and time of every batch row of the scene that reads the history.
+    clamp : bool, default False
+        False (recorded data): a row whose delayed time is outside the history has no delayed
+        state (the term's feature is NaN there, and the row is not fitted). True (a simulation
+        that starts from a state held still): times before the first read the first state.
+    last : int, optional
+        The latest time that exists yet (a running simulation: the current one); reading later
+        raises. Default: none (recorded data; times past the arrays have no state).
+    """
+
+    __slots__ = ("positions", "previous_velocity", "herder", "moving", "track", "time", "clamp", "last")
+
+    def __init__(
+        self,
+        positions: np.ndarray,
+        previous_velocity: np.ndarray | None = None,
+        herder: np.ndarray | None = None,
+        moving: np.ndarray | None = None,
+        *,
+        track: np.ndarray,
+        time: np.ndarray,
+        clamp: bool = False,
+        last: int | None = None,
+    ) -> None:
+        positions = np.asarray(positions, dtype=float)
+        if positions.ndim != 4 or positions.shape[-1] != 2:
+            raise ValueError(
+                f"history positions must have shape (n_tracks, n_times, n_agents, 2), got {positions.shape}"
+            )
+        n_tracks, n_times, n_agents, _ = positions.shape
+        if previous_velocity is not None and np.shape(previous_velocity) != positions.shape:
+            raise ValueError(
+                f"history previous_velocity must have shape {positions.shape}, got {np.shape(previous_velocity)}"
+            )
+        if herder is not None and np.shape(herder) != (n_tracks, n_times, 2):
+            raise ValueError(
+                f"history herder must have shape {(n_tracks, n_times, 2)}, got {np.shape(herder)}"
+            )
+        if moving is not None and np.shape(moving) != (n_tracks, n_times, n_agents):
+            raise ValueError(
+                f"history moving must have shape {(n_tracks, n_times, n_agents)}, got {np.shape(moving)}"
+            )
+        track = np.asarray(track, dtype=np.intp)
+        time = np.asarray(time, dtype=np.intp)
+        if track.ndim != 1 or track.shape != time.shape:
+            raise ValueError(
+                f"track and time must be 1-d of one length, got shapes {track.shape} and {time.shape}"
+            )
+        self.positions = positions
+        self.previous_velocity = previous_velocity
+        self.herder = herder
+        self.moving = moving
+        self.track = track
+        self.time = time
+        self.clamp = bool(clamp)
+        self.last = None if last is None else int(last)
+
+    @property
+    def n_times(self) -> int:
+        return int(self.positions.shape[1])
+
+    def at(self, delay: int, term: str = "term") -> tuple[Scene, np.ndarray]:
+        """The others' scene ``delay`` frames before each row's time, and which rows have it."""
+        delay = int(delay)
+        wanted = self.time - delay
+        if self.last is not None and (wanted > self.last).any():
+            raise ValueError(
+                f"the term {term!r} has delay={delay}: it reads frame {int(wanted.max())}, later "
+                f"than the latest frame {self.last} that exists (a simulation cannot read its "
+                "future; negative delays are for recorded data)"
+            )
+        if self.clamp:
+            wanted = np.maximum(wanted, 0)
+        valid = (wanted >= 0) & (wanted < self.n_times)
+        at = np.clip(wanted, 0, self.n_times - 1)
+        positions = self.positions[self.track, at]
+        previous = None if self.previous_velocity is None else self.previous_velocity[self.track, at]
+        herder = None if self.herder is None else self.herder[self.track, at]
+        moving = None if self.moving is None else self.moving[self.track, at]
+        if not valid.all():
+            positions = np.where(valid[:, None, None], positions, np.nan)
+            if previous is not None:
+                previous = np.where(valid[:, None, None], previous, np.nan)
+            if herder is not None:
+                herder = np.where(valid[:, None], herder, np.nan)
+            if moving is not None:
+                moving = moving & valid[:, None]
+        return Scene(positions, previous, herder=herder, moving=moving), valid
 
 
 # ---------------------------------------------------------------------------------------------
@@ -733,7 +920,7 @@ class ArrayNeighbours(Neighbours):
 
     @property
     def previous_velocity(self) -> ArrayVector:
-        velocity = self._scene.require("previous_velocity", self._term)
+        velocity = self._scene.others.require("previous_velocity", self._term)
         return ArrayVector(velocity[self.pairs.batch, self.pairs.j])
 
     def sum(self, values: Any) -> Any:
@@ -779,7 +966,7 @@ class ArrayGeometry(Geometry):
         return ArrayVector(self._scene.positions - herder[:, None, :])
 
     def centre(self) -> ArrayVector:
-        return ArrayVector(self._scene.centre()[:, None, :])
+        return ArrayVector(self._scene.others.centre()[:, None, :])
 
     def local_centre(self, k: int) -> ArrayVector:
         scene = self._scene
@@ -787,6 +974,9 @@ class ArrayGeometry(Geometry):
         k = min(int(k), positions.shape[1] - 1)
         if k < 1:
             return ArrayVector(positions)  # no neighbour: the agent is its own centre, no pull
+        others = scene.others
+        if others is not scene:  # a delayed view: the others' earlier positions, dense
+            return ArrayVector(_local_centre_with_gaps(positions, others.present, k, others.positions))
         if scene.all_present:
             idx = nearest_neighbours(positions, k, method=scene.neighbour_method)
             b = np.arange(positions.shape[0])[:, None, None]
@@ -794,14 +984,14 @@ class ArrayGeometry(Geometry):
         return ArrayVector(_local_centre_with_gaps(positions, scene.present, k))
 
     def furthest_follower(self) -> tuple[np.ndarray, ArrayVector]:
-        distance, position = self._scene.furthest_follower()
+        distance, position = self._scene.others.furthest_follower()
         return distance[:, None], ArrayVector(position[:, None, :])
 
     def rearmost_follower(self, goal: Sequence[float] | None = None) -> ArrayVector:
-        return ArrayVector(self._scene.rearmost_follower(goal)[:, None, :])
+        return ArrayVector(self._scene.others.rearmost_follower(goal)[:, None, :])
 
     def group_heading(self) -> ArrayVector:
-        return ArrayVector(self._scene.group_heading()[:, None, :])
+        return ArrayVector(self._scene.others.group_heading()[:, None, :])
 
     def neighbours(self, reach: float) -> ArrayNeighbours:
         pairs = self._scene.pairs(float(reach))
@@ -810,8 +1000,9 @@ class ArrayGeometry(Geometry):
 
     def nearest_moving(self, reach: float) -> tuple[np.ndarray, ArrayVector]:
         scene = self._scene
-        velocity = scene.require("previous_velocity", self.term)
-        moving = scene.moving
+        others = scene.others
+        velocity = others.require("previous_velocity", self.term)
+        moving = others.moving
         pairs = scene.pairs(float(reach))
         eligible = moving[pairs.batch, pairs.j] if moving is not None else None
         nearest = pairs.nearest(eligible)
@@ -821,7 +1012,7 @@ class ArrayGeometry(Geometry):
         heading = np.zeros(positions.shape)
         heading[b, i] = unit_vectors(velocity[b, j])
         distance = np.full(positions.shape[:2], np.inf)
-        distance[b, i] = np.linalg.norm(positions[b, i] - positions[b, j], axis=-1)
+        distance[b, i] = np.linalg.norm(positions[b, i] - others.positions[b, j], axis=-1)
         return distance, ArrayVector(heading)
 
     def norm(self, v: Vector) -> np.ndarray:
@@ -890,15 +1081,19 @@ def _as_array_vector(v: Any) -> ArrayVector:
     raise TypeError(f"expected a vector of this geometry, got {type(v).__name__}")
 
 
-def _local_centre_with_gaps(positions: FloatArray, present: np.ndarray, k: int) -> FloatArray:
+def _local_centre_with_gaps(
+    positions: FloatArray, present: np.ndarray, k: int, others: FloatArray | None = None
+) -> FloatArray:
     """Mean position of each agent's k nearest present neighbours (fewer if fewer are present).
 
-    Dense search; used when some agents are absent (tracking gaps), so groups are small. An agent
-    with no present neighbour is its own centre (no pull).
+    Dense search; used when some agents are absent (tracking gaps), so groups are small, and for
+    delayed terms (``others``: the neighbours' positions at another frame, ``present`` theirs).
+    An agent with no present neighbour is its own centre (no pull).
     """
     n_agents = positions.shape[1]
-    filled = np.where(present[..., None], positions, 0.0)
-    diff = filled[:, :, None, :] - filled[:, None, :, :]
+    filled = np.where(present[..., None], positions if others is None else others, 0.0)
+    focal = filled if others is None else positions
+    diff = focal[:, :, None, :] - filled[:, None, :, :]
     d2 = np.einsum("bijk,bijk->bij", diff, diff)
     usable = present[:, None, :] & ~np.eye(n_agents, dtype=bool)[None]
     d2 = np.where(usable, d2, np.inf)
@@ -917,6 +1112,7 @@ __all__ = [
     "ArrayNeighbours",
     "ArrayVector",
     "Geometry",
+    "History",
     "Neighbours",
     "NoSymbolicForm",
     "PairVector",

@@ -48,6 +48,7 @@ import pandas as pd
 
 from forcefit._typing import FloatArray, IntArray
 from forcefit.data import Trajectories, TrajectorySet
+from forcefit.geometry import History
 from forcefit.herding import SWITCHES, Chase, Collect, Drive
 from forcefit.preprocess import moving_mask
 from forcefit.terms import (
@@ -104,6 +105,7 @@ class InstanceFrames:
     #: followers that move in the instance (the others NaN), (n, n_followers, 2), and their v(t - 1)
     followers: FloatArray | None = None
     followers_previous_velocity: FloatArray | None = None
+    history: History | None = None  # every frame's state, for terms with a reaction delay
 
 
 def instance_frames(
@@ -142,6 +144,18 @@ def instance_frames(
     herder = None if traj.herder is None else traj.positions[frames, traj.herder]
     if focal == "herder":
         return _herder_frames(traj, mask, frames, velocity, threshold, min_displacement)
+    # every frame's state (the step before it, NaN at frame 0), read by delayed terms
+    before = np.concatenate([np.full_like(velocity[:1], np.nan), velocity[:-1]])
+    with np.errstate(invalid="ignore"):
+        moving_all = np.concatenate([np.zeros((1, len(followers)), dtype=bool), speed[:-1] >= threshold])
+    history = History(
+        traj.positions[None][:, :, followers],
+        before[None],
+        herder=None if traj.herder is None else traj.positions[None, :, traj.herder],
+        moving=moving_all[None],
+        track=np.zeros(len(frames), dtype=np.intp),
+        time=frames,
+    )
     return InstanceFrames(
         instance=traj.instance,
         ids=tuple(traj.ids[k] for k in followers),
@@ -154,6 +168,7 @@ def instance_frames(
         moving_individuals=np.asarray(mask.individuals)[followers],
         moving_before=moving_before,
         min_speed=threshold,
+        history=history,
     )
 
 
@@ -467,6 +482,11 @@ class ForceLibrary:
         """Largest neighbour distance any term looks at (one neighbour search serves them all)."""
         return max((t.interaction_radius for t in self.terms), default=0.0)
 
+    @property
+    def delays(self) -> dict[str, int]:
+        """Every term's reaction delay in frames, by name (0 for terms without one)."""
+        return {t.name: int(t.delay) for t in self.terms}
+
     # -- evaluation --------------------------------------------------------------------------------
     def compute(self, scene: Scene) -> FloatArray:
         """Every term on ``scene``: an array of shape (n_batch, n_agents, 2, n_terms)."""
@@ -491,6 +511,14 @@ class ForceLibrary:
                     f"instance {traj.instance!r} has {n_followers} follower(s), but the term(s) "
                     f"{needing} need at least {self.min_agents}"
                 )
+            for term in self.terms:
+                if abs(int(term.delay)) >= traj.n_frames - 2:
+                    raise ValueError(
+                        f"the term {term.name!r} has delay={int(term.delay)} frames, longer than "
+                        f"instance {traj.instance!r} allows ({traj.n_frames} frames: its rows are "
+                        f"frames 1 .. {traj.n_frames - 2}, so |delay| must be below "
+                        f"{traj.n_frames - 2})"
+                    )
             if traj.units == "px" and self.interaction_radius > 0:
                 warnings.warn(
                     f"instance {traj.instance!r} is in pixels while the library's zone radii are "
@@ -507,6 +535,7 @@ class ForceLibrary:
             frames.previous_velocity,
             herder=frames.herder,
             moving=frames.moving_before,
+            history=frames.history,
             followers=frames.followers,
             followers_previous_velocity=frames.followers_previous_velocity,
         )

@@ -288,6 +288,47 @@ def find_pairs(positions: AgentVectors, radius: float, *, method: Method = "auto
     return Pairs(batch, i, j, offset, distance, (n_batch, n_agents), radius)
 
 
+def find_pairs_between(
+    focal: AgentVectors, others: AgentVectors, radius: float, *, method: Method = "auto"
+) -> Pairs:
+    """Directed pairs (focal agent i, other agent j != i) closer than ``radius``, per scene.
+
+    The two sets are the same agents in two states (a delayed term's focal agents now, and the
+    others as they were some frames earlier, :meth:`forcefit.geometry.Scene.delayed`): agent i
+    never pairs with its own other state. ``offset`` is ``focal_i - others_j``.
+
+    Parameters
+    ----------
+    focal, others : ndarray of shape (n_batch, n_agents, 2)
+    radius : float
+    method : {"auto", "dense", "tree", "cells"}
+
+    Returns
+    -------
+    Pairs
+        Of shape (n_batch, n_agents), ``i`` indexing ``focal`` and ``j`` indexing ``others``.
+    """
+    focal = _check_positions(focal)
+    others = _check_positions(others)
+    if focal.shape != others.shape:
+        raise ValueError(f"others must have the shape of focal {focal.shape}, got {others.shape}")
+    n_batch, n_agents, _ = focal.shape
+    # one search over both states side by side, keeping the pairs from a focal agent to another
+    # agent's other state: the same pairs and distances as the one-set search gives
+    both = find_pairs(np.concatenate([focal, others], axis=1), radius, method=method)
+    keep = (both.i < n_agents) & (both.j >= n_agents) & (both.j - n_agents != both.i)
+    return Pairs(
+        both.batch[keep],
+        both.i[keep],
+        both.j[keep] - n_agents,
+        both.offset[keep],
+        both.distance[keep],
+        (n_batch, n_agents),
+        both.radius,
+        None if both.unit is None else both.unit[keep],
+    )
+
+
 def _empty_pairs(shape: tuple[int, int], radius: float) -> Pairs:
     empty = np.zeros(0, dtype=np.intp)
     return Pairs(empty, empty, empty, np.zeros((0, 2)), np.zeros(0), shape, radius)
@@ -655,6 +696,7 @@ __all__ = [
     "HAVE_NUMBA",
     "Pairs",
     "find_pairs",
+    "find_pairs_between",
     "nearest_neighbours",
     "squared_threshold",
     "unit_vectors",

@@ -33,6 +33,17 @@ term                          default name            feature
 
 Walls of an arena are terms too (:mod:`forcefit.arena`).
 
+Reaction delays. Every built-in term that reads other agents (neighbours, the centre of mass, the
+herder) takes ``delay`` (integer frames, default 0): with ``delay = d`` it reads the neighbours'
+positions, previous headings and moving flags and the herder's position ``d`` frames earlier
+(later for ``d < 0``: a simulator that moves the herder first makes the followers answer the
+herder of the next frame), while the focal animal's own state stays at its frame. ``delay=0`` is
+the undelayed feature, bit for bit. The earlier states come from the scene's
+:class:`~forcefit.geometry.History` (:meth:`forcefit.library.ForceLibrary.design` gives every
+instance's); rows without them, near an instance's edges, have NaN features and are not fitted.
+:mod:`forcefit.delays` estimates the delays from data. A delayed term has no symbolic form (the
+casadi geometries hold one moment): :mod:`forcefit.nonlinear` holds its radii.
+
 Zones are half-open: a neighbour at distance d is in the zone [inner, outer) when
 ``inner <= d < outer``. The herder is never a neighbour: neighbour terms and the centre of mass
 see the followers only.
@@ -76,7 +87,14 @@ from forcefit.geometry import (
     zone_gate,
 )
 from forcefit.neighbours import unit_vectors
-from forcefit.validation import non_negative_number, number, optional, positive_int, positive_number
+from forcefit.validation import (
+    integer,
+    non_negative_number,
+    number,
+    optional,
+    positive_int,
+    positive_number,
+)
 
 #: the herder's radius: inf is a zone without an edge (the herder repels at any distance)
 _radius_or_inf = number(0, low_open=True, allow_inf=True)
@@ -114,6 +132,13 @@ class ForceTerm:
         (``{"inner": "repulsion"}``), and one radius is fitted for both.
     radius_order : tuple of (str, str)
         Pairs of radius parameters that must stay ordered, ``inner < outer``.
+    reads_others : bool
+        The feature depends on other agents or the herder, so a reaction ``delay`` means
+        something (False for :class:`Inertia`, which reads the focal agent alone).
+
+    A term whose constructor takes ``delay`` (keyword, integer frames, default 0) reads the
+    others' state that many frames earlier (see the module docstring); a term without it has
+    delay 0.
     """
 
     default_name: ClassVar[str] = "term"
@@ -124,8 +149,11 @@ class ForceTerm:
     radius_names: ClassVar[Mapping[str, str]] = {}
     radius_ties: ClassVar[Mapping[str, str]] = {}
     radius_order: ClassVar[tuple[tuple[str, str], ...]] = ()
+    reads_others: ClassVar[bool] = True
 
     name: str
+    #: reaction delay in frames (an attribute of the terms whose constructor takes ``delay``)
+    delay: int = 0
 
     # -- parameters ---------------------------------------------------------------------------
     @classmethod
@@ -162,6 +190,7 @@ class ForceTerm:
             if "name" in params:
                 self._init_name(params["name"])
             self._validate()
+            self._validate_delay()
         except ValueError:
             for key, value in old.items():
                 setattr(self, key, value)
@@ -194,6 +223,7 @@ class ForceTerm:
                 setattr(self, key, value)
         self._init_name(arguments.get("name"))
         self._validate()
+        self._validate_delay()
 
     def _init_name(self, name: str | None) -> None:
         if name is not None and (not isinstance(name, str) or not name.isidentifier()):
@@ -202,6 +232,10 @@ class ForceTerm:
 
     def _validate(self) -> None:
         """Check the parameters; raise ValueError naming the one that is wrong."""
+
+    def _validate_delay(self) -> None:
+        if "delay" in self._param_names():
+            integer()(self.delay, f"{type(self).__name__} delay")
 
     # -- evaluation ---------------------------------------------------------------------------
     def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
@@ -251,6 +285,9 @@ class ForceTerm:
             raise ValueError(
                 f"the term {self.name!r} steers followers: it cannot be evaluated on a herder's scene"
             )
+        delay = int(self.delay)
+        if delay:
+            scene = scene.delayed(delay, self.name)
         if self.requires_herder:
             scene.require("herder", self.name)
         n_agents = scene.n_followers
@@ -265,6 +302,8 @@ class ForceTerm:
             raise ValueError(
                 f"the term {self.name!r} returned shape {feature.shape}, expected {expected}"
             )
+        if scene.valid is not None and not scene.valid.all():
+            feature = np.where(scene.valid[:, None, None], feature, np.nan)  # no delayed state
         return feature
 
     def describe(self) -> dict[str, Any]:
@@ -281,7 +320,11 @@ class ForceTerm:
     # -- dunder ---------------------------------------------------------------------------------
     def __repr__(self) -> str:
         params = self.get_params()
-        shown = [f"{k}={v!r}" for k, v in params.items() if not (k == "name" and v == self.default_name)]
+        shown = [
+            f"{k}={v!r}"
+            for k, v in params.items()
+            if not (k == "name" and v == self.default_name) and not (k == "delay" and v == 0)
+        ]
         return f"{type(self).__name__}({', '.join(shown)})"
 
     def __eq__(self, other: object) -> bool:
@@ -300,6 +343,7 @@ class Inertia(ForceTerm):
 
     default_name = "inertia"
     focal = "any"
+    reads_others = False
 
     def __init__(self, *, name: str | None = None) -> None:
         self._init_name(name)
@@ -320,6 +364,9 @@ class HerderRepulsion(ForceTerm):
         Herder detection distance (9 BL for the Garrano mares).
     width : float, default 0.0
         Width of a smooth zone edge (:func:`zone_gate`); 0 is the thesis's hard edge.
+    delay : int, default 0
+        Reaction delay in frames: the herder's position is read that many frames earlier
+        (later when negative); see the module docstring.
     """
 
     default_name = "herder_repulsion"
@@ -327,7 +374,9 @@ class HerderRepulsion(ForceTerm):
     radius_params = ("radius",)
     radius_names = {"radius": "herder"}
 
-    def __init__(self, radius: float = 9.0, width: float = 0.0, *, name: str | None = None) -> None:
+    def __init__(
+        self, radius: float = 9.0, width: float = 0.0, *, delay: int = 0, name: str | None = None
+    ) -> None:
         self._set_parameters(locals())
 
     def _validate(self) -> None:
@@ -346,12 +395,15 @@ class DogRepulsion(HerderRepulsion):
     ----------
     radius : float, default 65.0
         r_s, the distance at which a sheep notices the dog.
+    delay : int, default 0
+        Reaction delay in frames (-1 for :mod:`dogsim`'s recordings paired as recorded: the dog
+        moves first, so a sheep's step from frame t answers the dog of frame t + 1).
     """
 
     default_name = "dog_repulsion"
 
-    def __init__(self, radius: float = 65.0, *, name: str | None = None) -> None:
-        super().__init__(radius, name=name)
+    def __init__(self, radius: float = 65.0, *, delay: int = 0, name: str | None = None) -> None:
+        super().__init__(radius, delay=delay, name=name)
 
 
 class NeighbourRepulsion(ForceTerm):
@@ -371,6 +423,8 @@ class NeighbourRepulsion(ForceTerm):
     normalise : {"mean", "unit"}, default "mean"
     width : float, default 0.0
         Width of a smooth zone edge; 0 is the thesis's hard edge.
+    delay : int, default 0
+        Reaction delay in frames (the neighbours' positions that many frames earlier).
     """
 
     default_name = "repulsion"
@@ -379,7 +433,13 @@ class NeighbourRepulsion(ForceTerm):
     radius_names = {"radius": "repulsion"}
 
     def __init__(
-        self, radius: float = 4.0, normalise: str = "mean", width: float = 0.0, *, name: str | None = None
+        self,
+        radius: float = 4.0,
+        normalise: str = "mean",
+        width: float = 0.0,
+        *,
+        delay: int = 0,
+        name: str | None = None,
     ) -> None:
         self._set_parameters(locals())
 
@@ -412,10 +472,12 @@ class StrombomRepulsion(NeighbourRepulsion):
     ----------
     radius : float, default 2.0
         r_a, the interaction distance between sheep.
+    delay : int, default 0
+        Reaction delay in frames.
     """
 
-    def __init__(self, radius: float = 2.0, *, name: str | None = None) -> None:
-        super().__init__(radius, "unit", name=name)
+    def __init__(self, radius: float = 2.0, *, delay: int = 0, name: str | None = None) -> None:
+        super().__init__(radius, "unit", delay=delay, name=name)
 
 
 class NeighbourAttraction(ForceTerm):
@@ -434,6 +496,8 @@ class NeighbourAttraction(ForceTerm):
         Outer edge (7 BL for the mares).
     width : float, default 0.0
         Width of smooth zone edges; 0 is the thesis's hard edges.
+    delay : int, default 0
+        Reaction delay in frames.
     """
 
     default_name = "attraction"
@@ -444,7 +508,13 @@ class NeighbourAttraction(ForceTerm):
     radius_order = (("inner", "outer"),)
 
     def __init__(
-        self, inner: float = 4.0, outer: float = 7.0, width: float = 0.0, *, name: str | None = None
+        self,
+        inner: float = 4.0,
+        outer: float = 7.0,
+        width: float = 0.0,
+        *,
+        delay: int = 0,
+        name: str | None = None,
     ) -> None:
         self._set_parameters(locals())
 
@@ -487,6 +557,9 @@ class Synchronisation(ForceTerm):
         Radius of the region of synchronisation (10 BL for the mares).
     width : float, default 0.0
         Width of a smooth zone edge; 0 is the thesis's hard edge.
+    delay : int, default 0
+        Reaction delay in frames (the neighbours' positions and headings that many frames
+        earlier).
     """
 
     default_name = "synchronisation"
@@ -494,7 +567,9 @@ class Synchronisation(ForceTerm):
     radius_params = ("radius",)
     radius_names = {"radius": "synchronisation"}
 
-    def __init__(self, radius: float = 10.0, width: float = 0.0, *, name: str | None = None) -> None:
+    def __init__(
+        self, radius: float = 10.0, width: float = 0.0, *, delay: int = 0, name: str | None = None
+    ) -> None:
         self._set_parameters(locals())
 
     def _validate(self) -> None:
@@ -521,12 +596,16 @@ class CentreAttraction(ForceTerm):
     ----------
     n_neighbours : int or None, default None
         None for the global centre of mass.
+    delay : int, default 0
+        Reaction delay in frames (the centre of the followers that many frames earlier).
     """
 
     default_name = "centre_attraction"
     focal = "any"
 
-    def __init__(self, n_neighbours: int | None = None, *, name: str | None = None) -> None:
+    def __init__(
+        self, n_neighbours: int | None = None, *, delay: int = 0, name: str | None = None
+    ) -> None:
         self._set_parameters(locals())
 
     def _validate(self) -> None:
@@ -547,7 +626,7 @@ class FunctionTerm(ForceTerm):
     _function: ClassVar[Callable[..., Any]]
 
     def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
-        return type(self)._function(g, **vars(p))
+        return type(self)._function(g, **{k: v for k, v in vars(p).items() if k != "delay"})
 
 
 def force_term(
@@ -562,7 +641,8 @@ def force_term(
     """Make a :class:`ForceTerm` class from a formula ``f(g, **params) -> vector``.
 
     ``g`` is the geometry of :mod:`forcefit.geometry` (numeric or symbolic); the function's
-    keyword parameters (after ``g``) become the term's parameters, with their defaults. Use it
+    keyword parameters (after ``g``) become the term's parameters, with their defaults, and every
+    such term takes a reaction ``delay`` (integer frames, default 0; see the module docstring). Use it
     bare (``@force_term``) or with options (``@force_term(name="wall")``). The decorated name is
     the class: call it to make a term, ``wall(arena_radius=25.0)``.
 
@@ -593,8 +673,10 @@ def force_term(
                 raise TypeError(f"{func.__name__}: *args and **kwargs cannot be term parameters")
             if p.default is inspect.Parameter.empty:
                 raise TypeError(f"{func.__name__}: parameter {p.name!r} needs a default value")
-            if p.name == "name":
-                raise TypeError(f"{func.__name__}: 'name' is reserved for the term's name")
+            if p.name in ("name", "delay"):
+                raise TypeError(
+                    f"{func.__name__}: {p.name!r} is reserved (the term's name, its reaction delay)"
+                )
         for r in radius_params:
             if r not in {p.name for p in own}:
                 raise TypeError(f"{func.__name__}: radius parameter {r!r} is not a parameter")
@@ -603,6 +685,7 @@ def force_term(
 
         def __init__(self: FunctionTerm, **kwargs: Any) -> None:
             term_name = kwargs.pop("name", None)
+            self.delay = kwargs.pop("delay", 0)
             unknown = set(kwargs) - set(defaults)
             if unknown:
                 raise TypeError(
@@ -613,6 +696,7 @@ def force_term(
                 setattr(self, key, kwargs.get(key, default))
             self._init_name(term_name)
             self._validate()
+            self._validate_delay()
 
         def _validate(self: FunctionTerm) -> None:
             for r in radius_params:
@@ -623,8 +707,9 @@ def force_term(
 
         self_param = inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD)
         kw = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own]
+        delay_param = inspect.Parameter("delay", inspect.Parameter.KEYWORD_ONLY, default=0)
         name_param = inspect.Parameter("name", inspect.Parameter.KEYWORD_ONLY, default=None)
-        __init__.__signature__ = inspect.Signature([self_param, *kw, name_param])  # type: ignore[attr-defined]
+        __init__.__signature__ = inspect.Signature([self_param, *kw, delay_param, name_param])  # type: ignore[attr-defined]
         namespace = {
             "__init__": __init__,
             "_validate": _validate,

@@ -825,6 +825,11 @@ def probe(term: Any, what: str, radii: Mapping[str, Any] | None = None) -> dict[
             f"{type(term).__name__} computes its feature with numpy only (it implements compute, "
             "not forces)"
         )
+    if int(term.delay):
+        raise NoSymbolicForm(
+            f"the term reads the others' state {int(term.delay)} frame(s) away (delay), and the "
+            "symbolic geometries hold one moment"
+        )
     n = max(3, int(term.min_agents))
     g = StateGeometry(
         ca.SX.sym("x", n, 2), ca.SX.sym("vp", n, 2), ca.SX.sym("h", 1, 2), ca.SX.sym("sel", n, n), what

@@ -924,12 +924,13 @@ def test_thesis_defaults_and_interaction_radii():
 
 def test_get_params_and_parameters():
     term = NeighbourAttraction(3.0, 6.0, name="att")
-    assert term.get_params() == {"inner": 3.0, "outer": 6.0, "width": 0.0, "name": "att"}
-    assert term.parameters == {"inner": 3.0, "outer": 6.0, "width": 0.0}
-    assert Inertia().get_params() == {"name": "inertia"}
-    assert StrombomRepulsion().get_params() == {"radius": 2.0, "name": "repulsion"}
+    assert term.get_params() == {"inner": 3.0, "outer": 6.0, "width": 0.0, "delay": 0, "name": "att"}
+    assert term.parameters == {"inner": 3.0, "outer": 6.0, "width": 0.0, "delay": 0}
+    assert Inertia().get_params() == {"name": "inertia"}  # it reads no other agent: no delay
+    assert StrombomRepulsion().get_params() == {"radius": 2.0, "delay": 0, "name": "repulsion"}
     assert CentreAttraction(2).get_params(deep=False) == {
         "n_neighbours": 2,
+        "delay": 0,
         "name": "centre_attraction",
     }
 
@@ -1047,7 +1048,7 @@ def test_describe():
     assert info == {
         "name": "att",
         "class": "NeighbourAttraction",
-        "parameters": {"inner": 3.0, "outer": 6.0, "width": 0.0},
+        "parameters": {"inner": 3.0, "outer": 6.0, "width": 0.0, "delay": 0},
         "requires_herder": False,
         "summary": "Towards the neighbours at distance in [inner, outer) (thesis eq. 4.3).",
     }
@@ -1222,6 +1223,7 @@ def test_force_term_makes_a_term_class_with_defaults():
         "centre": (0.0, 0.0),
         "arena_radius": 25.0,
         "distance": 3.0,
+        "delay": 0,
         "name": "wall",
     }
     assert wall.radius_params == ("distance",)
@@ -1333,7 +1335,7 @@ def test_force_term_rejects_functions_it_cannot_turn_into_terms():
         def no_default(scene, radius):
             return scene.positions
 
-    with pytest.raises(TypeError, match="'name' is reserved for the term's name"):
+    with pytest.raises(TypeError, match="'name' is reserved"):
 
         @force_term
         def named(scene, name="x"):
