@@ -78,6 +78,7 @@ nav:
           - forcefit.selection: api/forcefit/selection.md
           - forcefit.splitters: api/forcefit/splitters.md
           - forcefit.search: api/forcefit/search.md
+          - forcefit.delays: api/forcefit/delays.md
           - forcefit.nonlinear: api/forcefit/nonlinear.md
           - forcefit.synthetic: api/forcefit/synthetic.md
           - forcefit.datasets: api/forcefit/datasets.md

@@ -116,7 +116,14 @@ def herding_trajectories(
     policy : controller, policy or str
         The dog; the heuristic by default.
     pairing : {"state", "response"}, default "state"
-        As for :func:`recording_to_trajectories`.
+        As for :func:`recording_to_trajectories`. The simulator moves the dog first, so a sheep's
+        step from frame t answers the dog of frame t + 1: with ``"state"`` (frame t holds the dog
+        and the sheep of time t, as recorded) the sheep answer the herder one frame *later*
+        than their own frame, a reaction delay of -1 frame for the dog's terms
+        (``DogRepulsion(delay=-1)``, :mod:`forcefit.terms`), and 0 for the sheep's terms among
+        themselves; with ``"response"`` the dog of frame t is the dog of time t + 1 and every
+        delay is 0. :func:`forcefit.delays.estimate_delays` finds that one-frame shift from the
+        trajectories alone (``python -m studies.herder``, section "Reaction delays").
     """
     one_of(PAIRINGS)(pairing, "pairing")
     result = run(

@@ -31,7 +31,7 @@ __version__ = "0.1.0"
 _PUBLIC: dict[str, str] = {
     "forcefit.data": "Trajectories TrajectorySet from_arrays read_csv write_csv read_idtracker "
     "read_tracker MissingDataWarning",
-    "forcefit.geometry": "Scene Geometry ArrayGeometry NoSymbolicForm zone_gate",
+    "forcefit.geometry": "Scene History Geometry ArrayGeometry NoSymbolicForm zone_gate",
     "forcefit.terms": "ForceTerm force_term Inertia HerderRepulsion DogRepulsion NeighbourRepulsion "
     "StrombomRepulsion NeighbourAttraction Synchronisation CentreAttraction",
     "forcefit.arena": "Arena CircularObstacle CircularWall RectangularWall estimate_arena minimum_enclosing_circle "
@@ -49,6 +49,7 @@ _PUBLIC: dict[str, str] = {
     "grid_search in_sample_criteria model_scorer",
     "forcefit.splitters": "ContiguousBlocks contiguous_blocks block_edges",
     "forcefit.search": "RadiusSearch BlockDesigns nested_cross_validation held_out_errors",
+    "forcefit.delays": "estimate_delays DelayFit delayable_terms with_delays",
     "forcefit.nonlinear": "fit_radii RadiiFit radii_profile library_radii with_radii "
     "match_trajectories TrajectoryMatch window_rmse rollout_errors fit_herder HerderFit herder_phases "
     "threshold_exponent",
@@ -64,6 +65,7 @@ _SUBMODULES = (
     "arena",
     "data",
     "datasets",
+    "delays",
     "geometry",
     "herding",
     "kernels",

@@ -26,6 +26,11 @@ Stallion
 
     It moves towards its point at ``stallion_speed`` BL/s (never overshooting), with a little
     noise on its heading.
+Reaction delays
+    With ``delays`` (term name -> frames), a mare's term reads the others' (or the stallion's)
+    state that many frames earlier (:mod:`forcefit.terms`, "Reaction delays"); before an
+    instance's first frame she sees its first state. Data of known delays for
+    :func:`forcefit.delays.estimate_delays`.
 Measurement
     Positions get white measurement noise (``measurement_noise`` BL, per axis) and are then
     smoothed exactly as real data are, with :func:`forcefit.preprocess.lowpass`.
@@ -44,6 +49,7 @@ import numpy as np
 import pandas as pd
 
 from forcefit.data import Trajectories, TrajectorySet
+from forcefit.geometry import History
 from forcefit.library import ForceLibrary
 from forcefit.library import harem as harem_library
 from forcefit.preprocess import lowpass
@@ -136,6 +142,7 @@ class HaremTruth:
     change: CoefficientChange | None = None
     change_frame: int | None = None
     push_direction: dict[str, np.ndarray] = field(default_factory=dict)
+    delays: dict[str, int] = field(default_factory=dict)
 
     def coefficients(self, individual: str) -> np.ndarray:
         """Base coefficient vector of a mare, in library order."""
@@ -194,6 +201,7 @@ def harem(
     behind: float = 2.0,
     min_speed: float = 0.2,
     zone_width: float = 1.0,
+    delays: Mapping[str, int] | None = None,
 ) -> tuple[TrajectorySet, HaremTruth]:
     """Generate herding instances of a harem with known coefficients (see the module docstring).
 
@@ -239,6 +247,9 @@ def harem(
         the stallion's 9 BL every few frames); the Butterworth smoothing then smears those
         jumps and biases the fit (the tutorial "Your own tracks", section "Soft zone edges",
         measures it). Real animals respond gradually, so the default is a 1 BL edge.
+    delays : mapping of str to int, optional
+        Reaction delays (frames, >= 0) of the mares' terms, by term name (``{"herder_repulsion":
+        5}``); the others answer at once.
 
     Returns
     -------
@@ -275,6 +286,12 @@ def harem(
         synchronisation=r["synchronisation"],
         width=zone_width,
     )
+    delays = {} if delays is None else {str(k): int(v) for k, v in delays.items()}
+    for name, delay in delays.items():
+        if name not in library:
+            raise ValueError(f"delays names the term {name!r}; the terms are {list(library.names)}")
+        integer(0)(delay, f"delays[{name!r}]")
+        library[name].set_params(delay=delay)
     names = library.names
     k_terms = len(names)
     ids = tuple(f"mare{m + 1}" for m in range(n_mares))
@@ -352,11 +369,22 @@ def harem(
     previous = np.stack([np.cos(angle), np.sin(angle)], axis=-1) * coef[..., 0:1]
     previous[resting] = 0.0
     active = ~resting
+    if any(delays.values()):  # the states a delayed term reads, kept as they are made
+        seen_previous = np.zeros_like(mares)
+        seen_moving = np.zeros(mares.shape[:3], dtype=bool)
+        track = np.arange(n_instances)
 
     for t in range(t_max - 1):
         x = mares[:, t]
         moving = np.linalg.norm(previous, axis=-1) >= min_speed
-        scene = Scene(x, previous, herder=stallion[:, t], moving=moving)
+        history = None
+        if any(delays.values()):
+            seen_previous[:, t], seen_moving[:, t] = previous, moving
+            history = History(
+                mares, seen_previous, stallion, seen_moving, track=track,
+                time=np.full(n_instances, t), clamp=True, last=t,
+            )
+        scene = Scene(x, previous, herder=stallion[:, t], moving=moving, history=history)
         features = library.compute(scene)  # (B, N, 2, K)
         c = coef
         if change is not None and t >= change_frame:
@@ -413,6 +441,7 @@ def harem(
         change=change,
         change_frame=change_frame,
         push_direction={str(b): push[b].copy() for b in range(n_instances)},
+        delays={name: delay for name, delay in delays.items()},
     )
     return TrajectorySet(instances), truth
 
