@@ -16,8 +16,10 @@ the data say? :func:`estimate_delays` answers it for every term at once:
 3. the delays are chosen by coordinate descent on the residual sum of squares (RSS): each term's
    delay in turn goes to the candidate of least RSS with the other terms at their current
    delays, sweep after sweep until none moves. The RSS of every candidate of every term with the
-   other terms at their estimates is the **profile** of the fit (the heading target's RSS is its
-   linear fit's: the component of the force across the observed heading);
+   other terms at their estimates is the **profile** of the fit. For the heading target
+   (constant-speed walkers) the profile is one minus the mean cosine between the observed and
+   the predicted headings of ForceModel's cosine fit instead (``criterion="cosine"``): the
+   linear heading fit's RSS is biased by errors in variables, enough to move a delay by a frame;
 4. a bootstrap over instances (resampled with replacement with a :class:`numpy.random.Generator`;
    the instances' factors are reused, weighted by how often each is drawn) repeats step 3 and
    gives an interval per term;
@@ -124,8 +126,9 @@ class DelayFit:
         The estimated delay (frames) of every searched term.
     candidates : dict of str to tuple of int
     profile : DataFrame
-        Columns term, delay, rss (the residual sum of squares with the other terms at their
-        estimates), delta_rss (above the minimum), n_rows (the common rows of every candidate).
+        Columns term, delay, rss (the criterion with the other terms at their estimates: the
+        residual sum of squares, or one minus the mean cosine), delta_rss (above the minimum),
+        n_rows (the common rows of every candidate).
     intervals : DataFrame
         Columns term, delay, low, high (the bootstrap's ``confidence`` interval, integer frames),
         agreement (the fraction of bootstrap replicates that chose ``delay``).
@@ -137,6 +140,7 @@ class DelayFit:
         Fitted at the estimated delays to all the data (``fit_model=True``).
     n_rows : int
         Design rows common to every candidate (those the profile compares).
+    criterion : {"rss", "cosine"}
     sweeps : int
         Coordinate-descent sweeps of the full-data estimate.
     """
@@ -151,6 +155,7 @@ class DelayFit:
     n_rows: int
     sweeps: int
     confidence: float = 0.95
+    criterion: str = "rss"
     extra: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def table(self) -> pd.DataFrame:
@@ -194,7 +199,7 @@ class _Profile:
                 out.append(np.linalg.qr(np.vstack(parts), mode="r"))
         return out
 
-    def rss(self, groups: list[FloatArray], choices: list[dict[str, int]]) -> FloatArray:
+    def loss(self, groups: list[FloatArray], choices: list[dict[str, int]]) -> FloatArray:
         """The total RSS over the groups of every choice of delays, one solve for all."""
         blocks, owners = [], []
         for c, choice in enumerate(choices):
@@ -209,7 +214,7 @@ class _Profile:
             total[owner] += float(r @ r)
         return total
 
-    def descend(self, groups: list[FloatArray], start: dict[str, int],
+    def descend(self, groups: Any, start: dict[str, int],
                 candidates: dict[str, tuple[int, ...]], max_sweeps: int
                 ) -> tuple[dict[str, int], dict[str, FloatArray], int]:
         """Coordinate descent from ``start``; the final profile of every term."""
@@ -219,7 +224,7 @@ class _Profile:
             moved = False
             for name in self.names:
                 choices = [{**current, name: d} for d in candidates[name]]
-                values = self.rss(groups, choices)
+                values = self.loss(groups, choices)
                 profile[name] = values
                 best = candidates[name][int(np.argmin(values))]
                 if best != current[name] and values.min() < values[candidates[name].index(current[name])]:
@@ -228,6 +233,55 @@ class _Profile:
             if not moved:
                 return current, profile, sweep
         return current, profile, max_sweeps
+
+
+class _CosineProfile(_Profile):
+    """The heading target's cosine fits (pooled) at any choice of delays.
+
+    Every choice is fitted as :class:`~forcefit.model.ForceModel` fits headings: the linear
+    (perpendicular) non-negative fit, refined to maximise the mean cosine between the observed
+    and the predicted heading (:func:`forcefit.model.refine_heading`); its loss is one minus that
+    mean cosine. The linear fit's RSS alone is biased by errors in variables, enough to move a
+    delay by a frame.
+    """
+
+    def __init__(self, blocks: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]],
+                 column: dict[tuple[str, int], int], fixed: list[int], names: list[str]) -> None:
+        super().__init__([], column, fixed, names)
+        self.blocks = blocks  # per instance: features (m, 2, 1 + K_all), headings, X, y
+
+    def weighted(self, weights: np.ndarray | None) -> Any:
+        keep = [b for b in range(len(self.blocks)) if weights is None or weights[b] > 0]
+        features = np.concatenate([self.blocks[b][0] for b in keep])
+        headings = np.concatenate([self.blocks[b][1] for b in keep])
+        X = np.concatenate([self.blocks[b][2] for b in keep])
+        y = np.concatenate([self.blocks[b][3] for b in keep])
+        w = np.concatenate([
+            np.full(len(self.blocks[b][3]), 1.0 if weights is None else float(weights[b])) for b in keep
+        ])
+        return features, headings, X, y, w
+
+    def loss(self, groups: Any, choices: list[dict[str, int]]) -> FloatArray:
+        from forcefit.model import refine_heading
+
+        features, headings, X, y, w = groups
+        root = np.sqrt(w)
+        blocks, picks = [], []
+        for choice in choices:
+            cols = self.fixed + [self.column[name, choice[name]] for name in self.names]
+            picks.append(cols)
+            blocks.append((X[:, cols] * root[:, None], y * root))
+        start = solve_many(self.regressor, blocks, zero_columns="drop", check_input=False).coef
+        out = np.empty(len(choices))
+        for c, (cols, linear) in enumerate(zip(picks, start, strict=True)):
+            F = features[:, :, [0] + [k + 1 for k in cols]]
+            first = np.concatenate([[1.0], linear])
+            coef, _ = refine_heading(F, headings, first, 0, np.ones(len(first), dtype=bool), weights=w)
+            force = np.einsum("rak,k->ra", F, coef)
+            norm = np.sqrt(np.einsum("ra,ra->r", force, force))
+            cos = np.einsum("ra,ra->r", headings, force) / np.maximum(norm, 1e-12)
+            out[c] = 1.0 - float(w @ cos) / float(w.sum())
+        return out
 
 
 def estimate_delays(
@@ -245,6 +299,7 @@ def estimate_delays(
     seed: int | np.random.Generator | None = 0,
     max_sweeps: int = 10,
     fit_model: bool = True,
+    criterion: str | None = None,
 ) -> DelayFit:
     """Estimate every term's reaction delay (integer frames) by the profile of the fit.
 
@@ -277,6 +332,13 @@ def estimate_delays(
         Of the coordinate descent.
     fit_model : bool, default True
         Fit :class:`~forcefit.model.ForceModel` at the estimated delays (for :meth:`DelayFit.table`).
+    criterion : {"rss", "cosine"}, optional
+        What the profile compares: the residual sum of squares of the non-negative linear fit
+        (the default for the velocity target), or one minus the mean cosine between observed and
+        predicted headings of the cosine-refined fit (the default for the heading target, pooled
+        only), as :class:`~forcefit.model.ForceModel` fits headings: the linear heading fit's
+        RSS is biased by errors in variables, and on dogsim's sheep that bias moved the dog's
+        delay by a frame.
 
     Returns
     -------
@@ -302,6 +364,13 @@ def estimate_delays(
         )
     if reference not in library:
         raise ValueError(f"reference term {reference!r} is not in the library {list(library.names)}")
+    criterion = ("rss" if target == "velocity" else "cosine") if criterion is None else criterion
+    one_of(("rss", "cosine"))(criterion, "criterion")
+    if criterion == "cosine" and (target != "heading" or grouping != "pooled"):
+        raise ValueError(
+            "criterion='cosine' needs target='heading' and grouping='pooled', got "
+            f"target={target!r}, grouping={grouping!r}"
+        )
     candidates = _candidates(library, delays)
     if reference in candidates:
         raise ValueError(f"the reference term {reference!r} cannot be delayed here")
@@ -327,7 +396,24 @@ def estimate_delays(
     keys = [_key(t) for t in all_terms]
     per_group: dict[Any, list[FloatArray | None]] = {}
     n_rows = 0
-    for b, traj in enumerate(data):
+    cosine_blocks = []
+    for traj in data if criterion == "cosine" else ():
+        # every term at every candidate in one heading design: its rows are those where all are
+        named = [_copied(ref_term).set_params(name="reference")]
+        named += [_copied(t).set_params(name=f"term{j}") for j, t in enumerate(all_terms)]
+        try:
+            design = ForceLibrary(named).design(
+                traj, "heading", reference="reference", min_speed=min_speed,
+                min_displacement=min_displacement,
+            )
+        except ValueError as error:
+            if "no moving frames" in str(error):
+                continue
+            raise
+        assert design.features is not None and design.headings is not None
+        cosine_blocks.append((design.features, design.headings, design.X, design.y))
+        n_rows += design.n_rows
+    for b, traj in enumerate(data) if criterion == "rss" else ():
         X, y, agent = designs.columns(b, target, all_terms, keys)
         ok = np.isfinite(X).all(axis=1) & np.isfinite(y)
         if target == "velocity":  # keep a state's x and y rows together
@@ -350,7 +436,14 @@ def estimate_delays(
             "no design row is defined at every candidate delay: the instances are too short for "
             f"the candidates {candidates}"
         )
-    profile = _Profile(list(per_group.values()), column, list(range(len(fixed_terms))), names)
+    if criterion == "cosine":
+        if len(cosine_blocks) < 2:
+            raise ValueError("the cosine criterion needs at least 2 instances with moving frames")
+        profile: _Profile = _CosineProfile(cosine_blocks, column, list(range(len(fixed_terms))), names)
+        n_data = len(cosine_blocks)
+    else:
+        profile = _Profile(list(per_group.values()), column, list(range(len(fixed_terms))), names)
+        n_data = len(data)
     own = library.delays
     start = {n: min(candidates[n], key=lambda d, n=n: (abs(d - own[n]), d)) for n in names}
     groups = profile.weighted(None)
@@ -367,8 +460,8 @@ def estimate_delays(
     rng = random_generator(seed)
     boot_rows = []
     for r in range(n_bootstrap):
-        draw = rng.integers(0, len(data), size=len(data))
-        weights = np.bincount(draw, minlength=len(data)).astype(float)
+        draw = rng.integers(0, n_data, size=n_data)
+        weights = np.bincount(draw, minlength=n_data).astype(float)
         found, _, _ = profile.descend(profile.weighted(weights), estimate, candidates, max_sweeps)
         boot_rows.extend({"replicate": r, "term": n, "delay": int(found[n])} for n in names)
     boot = pd.DataFrame(boot_rows, columns=["replicate", "term", "delay"])
@@ -405,4 +498,5 @@ def estimate_delays(
         n_rows=int(n_rows),
         sweeps=int(sweeps),
         confidence=float(confidence),
+        criterion=criterion,
     )
