@@ -55,6 +55,7 @@ nav:
       - model_selection: studies/model_selection.md
       - ablation: studies/ablation.md
       - time_varying: studies/time_varying.md
+      - herder: studies/herder.md
       - nonlinear: studies/nonlinear.md
       - fish: studies/fish.md
       - bc_learning_curve: studies/bc_learning_curve.md

@@ -77,6 +77,7 @@ STUDIES: dict[str, Study] = {
     "time_varying": Study("studies.time_varying:reproduce", "beyond: coefficients that change in time"),
     "nonlinear": Study("studies.nonlinear:reproduce", "beyond: zone radii fitted, trajectory matching"),
     "fish": Study("studies.fish:reproduce", "beyond: a new species (zebrafish)"),
+    "herder": Study("studies.herder:reproduce", "§5.2: the herder's own rules fitted (dog, stallion)"),
     "bc_learning_curve": Study("studies.bc_learning_curve:reproduce", "§3.3: Figs. 3.2-3.3"),
     "bc_generalisation": Study("studies.bc_generalisation:reproduce", "§3.4: Figs. 3.4-3.6"),
     "performance": Study("studies.performance:reproduce", "the toolkit's speed against its targets"),

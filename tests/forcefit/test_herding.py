@@ -191,8 +191,13 @@ def test_casadi_design_matches_numpy(herd):
     np.testing.assert_array_equal(symbolic.y, numeric.y)
 
 
-def test_fit_herder_recovers_threshold_and_offsets(herd):
-    fit = fit_herder(herd, herder(width=0.5), starts=1, **OPTIONS)
+@pytest.fixture(scope="module")
+def fitted(herd):
+    return fit_herder(herd, herder(width=0.5), starts=1, **OPTIONS)
+
+
+def test_fit_herder_recovers_threshold_and_offsets(fitted):
+    fit = fitted
     table = fit.table
     assert table["term"].str.contains("threshold").any()
     assert set(fit.parameters) == {"threshold", "collect_offset", "drive_offset"}
@@ -200,8 +205,8 @@ def test_fit_herder_recovers_threshold_and_offsets(herd):
     assert (fit.predictive_library["collect"].width, fit.library["collect"].width) == (0.0, 0.5)
 
 
-def test_fit_herder_phase_agreement_with_the_truth(herd):
-    fit = fit_herder(herd, herder(width=0.5), starts=1, **OPTIONS)
+def test_fit_herder_phase_agreement_with_the_truth(herd, fitted):
+    fit = fitted
     truth = herder_phases(herd, ForceLibrary([Collect(threshold=6.0), Drive(threshold=6.0)]), **OPTIONS)
     fitted = herder_phases(herd, fit.predictive_library, **OPTIONS)
     assert np.mean(truth["on_collect"] == fitted["on_collect"]) > 0.95
