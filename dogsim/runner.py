@@ -50,7 +50,7 @@ from dogsim.env import (
     observe,
     snap_to_action,
 )
-from dogsim.shepherd import DogCommand, HeuristicDog
+from dogsim.shepherd import ClusterDog, CooperativeDogs, DogCommand, HeuristicDog
 from forcefit.neighbours import unit_vectors
 from forcefit.validation import non_negative_int, positive_int
 
@@ -117,8 +117,16 @@ class PolicyController:
         return DogCommand(state.config.action_displacements[actions], ACTION_VECTORS[actions])
 
 
-#: controllers by name: what :func:`as_controller` (and so :func:`run`) makes of a name
-POLICIES: dict[str, Callable[[], Any]] = {"heuristic": HeuristicDog}
+#: controllers by name: what :func:`as_controller` (and so :func:`run`) makes of a name.
+#: ``"naive"`` is the heuristic run by every dog on its own (the same controller as
+#: ``"heuristic"``, named for several dogs); ``"cooperative"`` is :class:`CooperativeDogs`,
+#: ``"clusters"`` the single dog of large flocks, :class:`ClusterDog`.
+POLICIES: dict[str, Callable[[], Any]] = {
+    "heuristic": HeuristicDog,
+    "naive": HeuristicDog,
+    "cooperative": CooperativeDogs,
+    "clusters": ClusterDog,
+}
 
 
 def as_controller(policy: Any) -> Controller:

@@ -36,7 +36,7 @@ import numpy as np
 from dogsim._typing import BoolArray, EpisodeVectors, FloatArray, FlockArray
 from dogsim.flock import centre_of_mass
 from forcefit.neighbours import unit_vectors
-from forcefit.validation import non_negative_number, optional, positive_number
+from forcefit.validation import non_negative_number, number, optional, positive_number
 
 
 def collecting_threshold(n_sheep: int, r_a: float) -> float:
@@ -184,6 +184,31 @@ def perceive(sheep: FlockArray, dog: EpisodeVectors, visible: BoolArray) -> Perc
     to_dog = sheep - dog[:, None, :]
     near = np.where(visible, np.einsum("bnk,bnk->bn", to_dog, to_dog), np.inf)
     return Perception(centre, furthest, furthest_distance, np.sqrt(near.min(axis=1)), count)
+
+
+def search_targets(dog: EpisodeVectors, search: EpisodeVectors, orbit: float, speed: float) -> EpisodeVectors:
+    """Where a dog that sees no sheep heads: for ``search``, and within ``orbit`` of it, round it.
+
+    Parameters
+    ----------
+    dog : ndarray of shape (n_rows, 2)
+    search : ndarray of shape (n_rows, 2) or (2,)
+        The point it looks round (the centre of the flock's start square, in the controllers).
+    orbit : float
+        Radius within which it walks round the point (anticlockwise) instead of towards it.
+    speed : float
+        Its step: the round point is one step ahead along the tangent.
+
+    Returns
+    -------
+    ndarray of shape (n_rows, 2)
+    """
+    look = np.broadcast_to(np.asarray(search, dtype=float), dog.shape)
+    away = dog - look
+    radius = np.sqrt(np.einsum("bk,bk->b", away, away))
+    tangent = unit_vectors(np.stack([-away[:, 1], away[:, 0]], axis=1), radius)
+    tangent[radius == 0.0] = (1.0, 0.0)
+    return np.where((radius > orbit)[:, None], look, dog + speed * tangent)
 
 
 def heuristic_targets(
@@ -407,13 +432,7 @@ class HeuristicDog:
             target = np.where(collecting[:, None], collect_point, drive_point)
             searching = seen.count == 0
             if searching.any():
-                look = dog if search is None else np.broadcast_to(np.asarray(search, dtype=float), dog.shape)
-                away = dog - look
-                radius = np.sqrt(np.einsum("bk,bk->b", away, away))
-                tangent = unit_vectors(np.stack([-away[:, 1], away[:, 0]], axis=1), radius)
-                tangent[radius == 0.0] = (1.0, 0.0)
-                round_point = dog + speed * tangent
-                search_point = np.where((radius > orbit)[:, None], look, round_point)
+                search_point = search_targets(dog, dog if search is None else search, orbit, speed)
                 target = np.where(searching[:, None], search_point, target)
             nearest = seen.nearest_distance
         offset = target - dog
@@ -450,10 +469,422 @@ class HeuristicDog:
     __call__ = command
 
 
+def assign_nearest(dogs: FlockArray, targets: FlockArray) -> np.ndarray:
+    """Give each dog one target, nearest pairs first: the index of each dog's target.
+
+    Greedy matching on the distances, in every episode at once: the closest (dog, target) pair
+    is matched, both leave, and so on (``n_dogs`` rounds, each vectorised over the episodes).
+    Ties go to the lower dog, then the lower target.
+
+    Parameters
+    ----------
+    dogs : ndarray of shape (n_episodes, n_dogs, 2)
+    targets : ndarray of shape (n_episodes, n_dogs, 2)
+
+    Returns
+    -------
+    ndarray of int, shape (n_episodes, n_dogs)
+        A permutation of 0..n_dogs-1 in every row.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> assign_nearest(np.array([[[0.0, 0.0], [10.0, 0.0]]]), np.array([[[9.0, 0.0], [1.0, 0.0]]]))
+    array([[1, 0]])
+    """
+    n, k = dogs.shape[:2]
+    offset = dogs[:, :, None, :] - targets[:, None, :, :]
+    cost = np.sqrt(np.einsum("bdtk,bdtk->bdt", offset, offset)).reshape(n, k * k)
+    owner = np.zeros((n, k), dtype=np.intp)
+    rows = np.arange(n)
+    for _ in range(k):  # k rounds of one match per episode (k is the number of dogs, a handful)
+        best = np.argmin(cost, axis=1)
+        dog, target = np.divmod(best, k)
+        owner[rows, dog] = target
+        cost = cost.reshape(n, k, k)
+        cost[rows, dog, :] = np.inf
+        cost[rows, :, target] = np.inf
+        cost = cost.reshape(n, k * k)
+    return owner
+
+
+def outrun(
+    dogs: FlockArray, targets: FlockArray, centre: EpisodeVectors, clearance: FloatArray, step: float = 30.0
+) -> FlockArray:
+    """The waypoints of dogs that go round the flock instead of through it.
+
+    A dog whose straight segment to its target passes closer than ``clearance`` to the flock's
+    centre heads instead for the point at distance ``max(clearance, its own distance)`` from the
+    centre, ``step`` degrees further round it, on the side of the shorter way to the target.
+    Other dogs keep their targets.
+
+    Parameters
+    ----------
+    dogs, targets : ndarray of shape (n_episodes, n_dogs, 2)
+    centre : ndarray of shape (n_episodes, 2)
+    clearance : ndarray of shape (n_episodes,)
+    step : float, default 30.0
+        Degrees.
+
+    Returns
+    -------
+    ndarray of shape (n_episodes, n_dogs, 2)
+
+    Examples
+    --------
+    A dog east of a flock at the origin with its target due west goes round by the north or
+    the south (here: the north, the shorter way for a target a little north of west):
+
+    >>> import numpy as np
+    >>> way = outrun(np.array([[[20.0, 0.0]]]), np.array([[[-20.0, 1.0]]]), np.zeros((1, 2)), np.array([10.0]))
+    >>> way.round(2)
+    array([[[17.32, 10.  ]]])
+    """
+    a = dogs - centre[:, None, :]
+    b = targets - centre[:, None, :]
+    ab = b - a
+    length2 = np.einsum("bdk,bdk->bd", ab, ab)
+    t = np.clip(-np.einsum("bdk,bdk->bd", a, ab) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
+    closest = a + t[..., None] * ab
+    blocked = np.einsum("bdk,bdk->bd", closest, closest) < (clearance**2)[:, None]
+    if not blocked.any():
+        return targets
+    side = np.where(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0] >= 0.0, 1.0, -1.0)
+    angle = np.arctan2(a[..., 1], a[..., 0]) + side * math.radians(step)
+    radius = np.maximum(np.sqrt(np.einsum("bdk,bdk->bd", a, a)), clearance[:, None])
+    way = centre[:, None, :] + radius[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    return np.where(blocked[..., None], way, targets)
+
+
+def _search_settings(state: HerdView) -> tuple[EpisodeVectors, float]:
+    """The search point (the start square's centre) and orbit (the vision radius, else 10)."""
+    config = state.config
+    low, high = config.flock.start_square(state.sheep.shape[1])
+    orbit = config.vision_radius if getattr(config, "vision_radius", None) is not None else 10.0
+    return np.full(2, 0.5 * (low + high)), float(orbit)
+
+
+def _stepped(dog, target, speed, stop, nearest, collecting, driving, searching=None) -> DogCommand:
+    """The move towards ``target`` with the heuristic's speed and stop rules (rows of any shape)."""
+    offset = target - dog
+    distance = np.sqrt(np.einsum("...k,...k->...", offset, offset))
+    direction = unit_vectors(offset, distance)
+    step = np.minimum(np.where(collecting, speed, driving), distance)
+    step = np.where(nearest < stop, 0.0, step)
+    return DogCommand(direction * step[..., None], direction, collecting, target, searching)
+
+
+class CooperativeDogs:
+    """Several dogs that share the flock: each collects its own part, then they drive on an arc.
+
+    Every step, for each episode (all dogs see the same flock: the sheep any of them sees):
+
+    * **parts**: the sheep seen are split by their angle about the flock's centre of mass
+      (measured from the direction away from the goal, ``unit(COM - goal)``, in (-pi, pi]) into
+      ``n_dogs`` parts of equal size: the first ``N / n_dogs`` by angle, the next, ...;
+    * **targets**: every part with a sheep further than ``f_N = r_a N^(2/3)`` from the centre
+      (N the sheep seen) needs collecting: its target is the point r_a beyond the part's
+      furthest sheep, as for the single dog. The m other dogs drive: their targets are m slots
+      on an arc of radius ``r_a sqrt(N)`` behind the centre, slot i at angle
+      ``(i / (m - 1) - 1/2) * arc`` from the direction away from the goal (one driver: straight
+      behind, the heuristic's driving point);
+    * **who takes which target**: nearest free pairs first (:func:`assign_nearest`), so no two
+      dogs chase the same sheep or stand on the same slot: the slots are
+      ``r_a sqrt(N) * arc / (m - 1)`` apart along the arc, and the dogs drive side by side
+      instead of crowding one point;
+    * **outrun**: a dog whose straight way to its target passes closer to the centre than
+      ``1.5 * (mean distance of the sheep from the centre) + 2 r_a`` (about the flock's radius
+      plus a margin) goes round the flock instead (:func:`outrun`), as a sheepdog does, rather
+      than through it;
+    * the speed and the stop rule are the heuristic's; with limited vision, dogs that see no
+      sheep (none of them does) search as :class:`HeuristicDog` does.
+
+    Parameters
+    ----------
+    arc : float, default 90.0
+        Width of the driving arc in degrees.
+    outrun_step : float, default 30.0
+        How far round the flock (degrees) the outrun's waypoint lies ahead of the dog.
+    speed, driving_speed, stop_distance : float, optional
+        As for :class:`HeuristicDog`.
+
+    Examples
+    --------
+    >>> from dogsim.env import HerdingConfig, HerdingSimulation
+    >>> state = HerdingSimulation(n_sheep=50, episodes=2, seed=0, config=HerdingConfig(n_dogs=3)).state
+    >>> CooperativeDogs().command(state).displacement.shape
+    (2, 3, 2)
+    """
+
+    def __init__(
+        self,
+        arc: float = 90.0,
+        speed: float | None = None,
+        driving_speed: float | None = None,
+        stop_distance: float | None = None,
+        outrun_step: float = 30.0,
+    ) -> None:
+        number(0, 360)(arc, "arc")
+        number(0, 180, low_open=True)(outrun_step, "outrun_step")
+        self.outrun_step = outrun_step
+        optional(positive_number)(speed, "speed")
+        optional(positive_number)(driving_speed, "driving_speed")
+        optional(non_negative_number)(stop_distance, "stop_distance")
+        self.arc = arc
+        self.speed = speed
+        self.driving_speed = driving_speed
+        self.stop_distance = stop_distance
+
+    def __repr__(self) -> str:
+        defaults = {"arc": 90.0, "outrun_step": 30.0}
+        shown = [f"{k}={v!r}" for k, v in vars(self).items() if v is not None and defaults.get(k) != v]
+        return f"CooperativeDogs({', '.join(shown)})"
+
+    def command(self, state: HerdView) -> DogCommand:
+        """The dogs' moves in every episode of ``state``, displacements of shape (n_episodes, n_dogs, 2)."""
+        config = state.config
+        r_a = float(config.flock.r_a)
+        speed = float(config.dog_speed) if self.speed is None else float(self.speed)
+        driving = speed if self.driving_speed is None else float(self.driving_speed)
+        stop = 3.0 * r_a if self.stop_distance is None else float(self.stop_distance)
+        sheep = state.sheep
+        dogs = getattr(state, "dogs", None)
+        dogs = state.dog[:, None, :] if dogs is None else dogs
+        n, k = dogs.shape[:2]
+        n_sheep = sheep.shape[1]
+        visible = getattr(state, "visible", None)
+        goal = np.broadcast_to(np.asarray(state.goal, dtype=float), (n, 2))
+        seen = np.ones((n, n_sheep), dtype=bool) if visible is None else visible.any(axis=1)
+        if visible is None:
+            centre = centre_of_mass(sheep)
+            count = np.full(n, float(n_sheep))
+        else:
+            shared = perceive(sheep, dogs[:, 0], seen)
+            centre, count = shared.centre, shared.count.astype(float)
+        behind = unit_vectors(centre - goal)
+        bx, by = behind[:, 0:1], behind[:, 1:2]
+
+        def angle(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            off = points - centre[:, None, :]
+            along = off[..., 0] * bx + off[..., 1] * by
+            across = bx * off[..., 1] - by * off[..., 0]
+            return np.arctan2(across, along), np.sqrt(along * along + across * across)
+
+        theta, distance = angle(sheep)
+        # the seen sheep in order of angle, split into k parts of equal size
+        order_key = np.where(seen, theta, np.inf)
+        position = np.argsort(np.argsort(order_key, axis=1, kind="stable"), axis=1, kind="stable")
+        part = np.minimum(position * k // np.maximum(count, 1.0)[:, None].astype(np.intp), k - 1)
+        mine = (part[:, None, :] == np.arange(k)[None, :, None]) & seen[:, None, :]  # (n, part, sheep)
+        masked = np.where(mine, distance[:, None, :], -1.0)
+        index = np.argmax(masked, axis=2)
+        furthest_distance = np.take_along_axis(masked, index[..., None], axis=2)[..., 0]
+        furthest = sheep[np.arange(n)[:, None], index]
+        collecting = furthest_distance > (r_a * count ** (2.0 / 3.0))[:, None]
+        collect_point = furthest + r_a * unit_vectors(furthest - centre[:, None, :])
+        # the targets: the collecting parts' points first, then the arc slots of the other dogs
+        first = np.argsort(~collecting, axis=1, kind="stable")
+        n_collect = collecting.sum(axis=1, keepdims=True)
+        drivers = k - n_collect
+        place = np.arange(k)[None, :]
+        slot_index = place - n_collect
+        alpha = np.where(drivers > 1, slot_index / np.maximum(drivers - 1, 1) - 0.5, 0.0) * math.radians(self.arc)
+        cos, sin = np.cos(alpha), np.sin(alpha)
+        slot = np.stack([cos * bx - sin * by, sin * bx + cos * by], axis=-1)
+        drive_point = centre[:, None, :] + (r_a * np.sqrt(count))[:, None, None] * slot
+        ordered_collect = np.take_along_axis(collect_point, first[..., None], axis=1)
+        is_collect = place < n_collect
+        part_target = np.where(is_collect[..., None], ordered_collect, drive_point)  # (n, target, 2)
+        owner = assign_nearest(dogs, part_target)  # (n, dog): the target each dog takes
+        target = np.take_along_axis(part_target, owner[..., None], axis=1)
+        collecting = np.take_along_axis(is_collect, owner, axis=1)
+        # the outrun: a dog whose straight way to its target crosses the flock goes round it
+        mean_distance = np.where(seen, distance, 0.0).sum(axis=1) / np.maximum(count, 1.0)
+        clearance = 1.5 * mean_distance + 2.0 * r_a
+        target = outrun(dogs, target, centre, clearance, self.outrun_step)
+        searching = np.broadcast_to((count == 0)[:, None], (n, k))
+        if searching.any():
+            search, orbit = _search_settings(state)
+            look = search_targets(dogs.reshape(-1, 2), search, orbit, speed).reshape(n, k, 2)
+            target = np.where(searching[..., None], look, target)
+        to_dog = sheep[:, None, :, :] - dogs[:, :, None, :]
+        d2 = np.einsum("bdnk,bdnk->bdn", to_dog, to_dog)
+        if visible is not None:
+            d2 = np.where(visible, d2, np.inf)
+        nearest = np.sqrt(d2.min(axis=2))
+        command = _stepped(dogs, target, speed, stop, nearest, collecting, driving, searching)
+        if getattr(state, "dogs", None) is None or k == 1:
+            return DogCommand(*(None if a is None else a[:, 0] for a in (
+                command.displacement, command.direction, command.collecting, command.target, command.searching)))
+        return command
+
+    __call__ = command
+
+
+def cluster_labels(sheep: FlockArray, link: float) -> tuple[np.ndarray, np.ndarray, FlockArray]:
+    """Split every episode's flock into clusters: sheep in touching cells of a grid of side ``link``.
+
+    The sheep are binned into square cells of side ``link``; cells that touch (8-connected) form
+    one cluster (``scipy.ndimage.label`` on all episodes at once, never across episodes).
+
+    Parameters
+    ----------
+    sheep : ndarray of shape (n_episodes, n_sheep, 2)
+    link : float
+        Cell side: sheep closer than ``link`` along both axes are always in one cluster, sheep
+        further apart than ``2 sqrt(2) link`` are joined only through others.
+
+    Returns
+    -------
+    labels : ndarray of int, shape (n_episodes, n_sheep)
+        Each sheep's cluster, numbered across the batch (0, 1, ...).
+    sizes : ndarray of int, shape (n_clusters,)
+    centres : ndarray of shape (n_clusters, 2)
+        Each cluster's centre of mass.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> sheep = np.array([[[0.0, 0.0], [1.0, 1.0], [50.0, 50.0]], [[0.0, 0.0], [3.0, 0.0], [6.0, 0.0]]])
+    >>> labels, sizes, centres = cluster_labels(sheep, link=4.0)
+    >>> labels
+    array([[0, 0, 1],
+           [2, 2, 2]])
+    >>> sizes
+    array([2, 1, 3])
+    """
+    from scipy import ndimage
+
+    n, n_sheep = sheep.shape[:2]
+    low = sheep.min(axis=1, keepdims=True)
+    cells = np.floor((sheep - low) / float(link)).astype(np.intp)
+    shape = cells.reshape(-1, 2).max(axis=0) + 1
+    grid = np.zeros((n, int(shape[0]), int(shape[1])), dtype=bool)
+    batch = np.repeat(np.arange(n), n_sheep)
+    grid[batch, cells[..., 0].ravel(), cells[..., 1].ravel()] = True
+    structure = np.zeros((3, 3, 3), dtype=bool)
+    structure[1] = True
+    grid_labels, count = ndimage.label(grid, structure=structure)
+    labels = grid_labels[batch, cells[..., 0].ravel(), cells[..., 1].ravel()].reshape(n, n_sheep) - 1
+    # renumber in order of first appearance (episode by episode), so the numbers are stable
+    _, first, inverse = np.unique(labels.ravel(), return_index=True, return_inverse=True)
+    rank = np.argsort(np.argsort(first, kind="stable"), kind="stable")
+    labels = rank[inverse].reshape(n, n_sheep)
+    sizes = np.bincount(labels.ravel())
+    centres = np.stack(
+        [np.bincount(labels.ravel(), weights=sheep[..., a].ravel()) for a in (0, 1)], axis=1
+    ) / sizes[:, None]
+    return labels, sizes, centres
+
+
+class ClusterDog:
+    """One dog for large flocks: it gathers the flock cluster by cluster, then drives it.
+
+    The plain heuristic collects only while a sheep is further than ``f_N = r_a N^(2/3)`` from
+    the centre of mass, which for N = 1000 is 200 m: a large flock is driven while spread out,
+    and the sheep beyond the dog's reach (r_s) stand where they are. This dog (for flocks larger
+    than ``cluster_size``; smaller flocks get the heuristic's rules exactly) instead
+
+    * **gathers** while any sheep is further than ``r_a min(N, cluster_size)^(2/3)`` from the
+      centre of mass (68 m for the default 200): it splits the flock into clusters
+      (:func:`cluster_labels`, cells of side ``link``), takes the cluster of the furthest sheep
+      and heads for the point ``r_a max(1, sqrt(n_c))`` behind that cluster's centre on the line
+      from the flock's centre, pushing the whole cluster (n_c sheep) towards the flock, one
+      cluster after another;
+    * **drives** otherwise, as the heuristic does: to ``COM + r_a sqrt(N) unit(COM - goal)``.
+
+    The speed and the stop rule are the heuristic's (:class:`HeuristicDog`); it sees every
+    sheep and herds one dog (the first).
+
+    Parameters
+    ----------
+    cluster_size : int, default 200
+        Flocks up to this size are herded by the heuristic's rules; it also caps N in the
+        gathering threshold.
+    link : float, optional
+        Cell side of the clusters; default ``2 r_a``.
+    speed, driving_speed, stop_distance : float, optional
+        As for :class:`HeuristicDog`.
+
+    Examples
+    --------
+    300 sheep spread over a 173 m square: the furthest is beyond 68 m, so the dog gathers.
+
+    >>> from dogsim.env import HerdingConfig, HerdingSimulation
+    >>> from dogsim.flock import FlockParams
+    >>> config = HerdingConfig(flock=FlockParams(start_density=0.01))
+    >>> state = HerdingSimulation(n_sheep=300, episodes=2, seed=0, config=config).state
+    >>> ClusterDog().command(state).collecting
+    array([ True,  True])
+    """
+
+    def __init__(
+        self,
+        cluster_size: int = 200,
+        link: float | None = None,
+        speed: float | None = None,
+        driving_speed: float | None = None,
+        stop_distance: float | None = None,
+    ) -> None:
+        from forcefit.validation import positive_int
+
+        positive_int(cluster_size, "cluster_size")
+        optional(positive_number)(link, "link")
+        self.cluster_size = cluster_size
+        self.link = link
+        self._dog = HeuristicDog(speed, driving_speed, stop_distance)
+
+    def __repr__(self) -> str:
+        shown = [f"{k}={v!r}" for k, v in self.get_params().items() if v is not None and not (k == "cluster_size" and v == 200)]
+        return f"ClusterDog({', '.join(shown)})"
+
+    def get_params(self) -> dict[str, Any]:
+        return {"cluster_size": self.cluster_size, "link": self.link, **vars(self._dog)}
+
+    def command(self, state: HerdView) -> DogCommand:
+        """The dog's move for every episode of ``state``."""
+        config = state.config
+        sheep = state.sheep
+        n_sheep = sheep.shape[1]
+        if n_sheep <= self.cluster_size:
+            return self._dog.command(state)
+        r_a = float(config.flock.r_a)
+        dog = state.dog
+        n = sheep.shape[0]
+        centre = centre_of_mass(sheep)
+        index, furthest_distance = furthest_sheep(sheep, centre)
+        gathering = furthest_distance > collecting_threshold(self.cluster_size, r_a)
+        labels, sizes, centres = cluster_labels(sheep, 2.0 * r_a if self.link is None else float(self.link))
+        cluster = labels[np.arange(n), index]
+        size = sizes[cluster].astype(float)
+        where = centres[cluster]
+        # a lone sheep is collected as the heuristic does: r_a beyond it
+        where = np.where((size == 1)[:, None], sheep[np.arange(n), index], where)
+        behind = where + (r_a * np.sqrt(size))[:, None] * unit_vectors(where - centre)
+        drive = centre + (r_a * math.sqrt(n_sheep)) * unit_vectors(centre - np.asarray(state.goal, dtype=float))
+        target = np.where(gathering[:, None], behind, drive)
+        d = self._dog
+        speed = float(config.dog_speed) if d.speed is None else float(d.speed)
+        driving = speed if d.driving_speed is None else float(d.driving_speed)
+        stop = 3.0 * r_a if d.stop_distance is None else float(d.stop_distance)
+        command = _stepped(dog, target, speed, stop, nearest_sheep_distance(sheep, dog), gathering, driving)
+        dogs = getattr(state, "dogs", None)
+        if dogs is not None and dogs.shape[1] > 1:
+            raise ValueError(f"ClusterDog herds with one dog, the state has {dogs.shape[1]}")
+        return command
+
+    __call__ = command
+
+
 __all__ = [
+    "ClusterDog",
+    "CooperativeDogs",
     "DogCommand",
+    "assign_nearest",
+    "outrun",
     "HerdView",
     "HeuristicDog",
+    "cluster_labels",
     "collecting_threshold",
     "furthest_sheep",
     "heuristic_targets",
@@ -461,5 +892,6 @@ __all__ = [
     "nearest_sheep_distance",
     "perceive",
     "Perception",
+    "search_targets",
     "sight",
 ]

@@ -328,3 +328,55 @@ def test_chapter3_bad_input_names_the_value():
     with pytest.raises(ValueError, match="action_repeat must be a positive integer, got 0"):
         HerdingConfig(action_repeat=0)
     assert set(HerdingConfig().to_dict()) == {"flock", "goal", "goal_radius", "max_steps", "dog_speed"}
+
+
+def test_several_dogs_start_apart_and_move_by_their_own_displacements():
+    config = HerdingConfig(n_dogs=3)
+    sim = HerdingSimulation(20, episodes=4, seed=1, config=config)
+    dogs = sim.state.dogs
+    assert dogs.shape == (4, 3, 2) and sim.state.dog.shape == (4, 2)
+    gaps = np.linalg.norm(dogs[:, :, None] - dogs[:, None, :], axis=-1)[:, [0, 0, 1], [1, 2, 2]]
+    assert (gaps >= config.dog_separation).all()
+    # the first dog's start is the single-dog start (the same draws), and so is the flock
+    alone = HerdingSimulation(20, episodes=4, seed=1)
+    np.testing.assert_array_equal(alone.state.dog, dogs[:, 0])
+    np.testing.assert_array_equal(alone.state.sheep, sim.state.sheep)
+    move = np.zeros((4, 3, 2))
+    move[:, 1] = [0.0, 1.5]
+    state = sim.step(move)
+    np.testing.assert_allclose(state.dogs - dogs, move)
+    np.testing.assert_allclose(state.dog_headings[:, 1], [[0.0, 1.0]] * 4)
+    with pytest.raises(ValueError, match=r"displacement must have shape \(4, 3, 2\), got \(4, 2\)"):
+        sim.step(np.zeros((4, 2)))
+
+
+def test_bad_dogs_and_vision_are_refused_by_name():
+    with pytest.raises(ValueError, match="n_dogs must be a positive integer, got 0"):
+        HerdingConfig(n_dogs=0)
+    with pytest.raises(ValueError, match="n_dogs must be a positive integer, got -2"):
+        HerdingConfig(n_dogs=-2)
+    with pytest.raises(ValueError, match=r"n_dogs must be at most 397 \(the dogs start at least 3 r_a = 6 apart in the field \[0, 300\]\^2\), got 1000"):
+        HerdingConfig(n_dogs=1000)
+    with pytest.raises(ValueError, match="vision_radius must be None or a positive finite number, got 0"):
+        HerdingConfig(vision_radius=0.0)
+    with pytest.raises(ValueError, match=r"view_angle must be None or a number in \(0, 360\], got 400"):
+        HerdingConfig(view_angle=400.0)
+    with pytest.raises(ValueError, match="HerdingEnv moves one dog: config.n_dogs must be 1, got 2"):
+        HerdingEnv(config=HerdingConfig(n_dogs=2))
+    assert "n_dogs" not in HerdingConfig().to_dict() and HerdingConfig(n_dogs=2).to_dict()["n_dogs"] == 2
+
+
+def test_observations_with_limited_vision_are_of_the_sheep_the_dog_sees():
+    from dogsim.env import observe
+
+    sheep = np.array([[[100.0, 100.0], [104.0, 100.0], [180.0, 100.0]]])
+    config = HerdingConfig(vision_radius=20.0)
+    state = HerdingState.from_arrays(sheep, np.array([[90.0, 100.0]]), config=config)
+    obs = observe(state)
+    np.testing.assert_allclose(obs[0, :4], [102.0, 100.0, 100.0, 100.0])  # centre of the two seen
+    assert obs[0, 8] == pytest.approx(2.0)
+    blind = HerdingState.from_arrays(sheep, np.array([[10.0, 10.0]]), config=config)
+    np.testing.assert_allclose(observe(blind)[0, [0, 1, 2, 3, 8]], [10.0, 10.0, 10.0, 10.0, 0.0])
+    full = HerdingState.from_arrays(sheep, np.array([[[90.0, 100.0], [10.0, 10.0]]]))
+    assert observe(full).shape == (1, 2, 10) and observe(full, dog=1).shape == (1, 10)
+    np.testing.assert_allclose(observe(full, dog=1)[0, 6:8], [10.0, 10.0])

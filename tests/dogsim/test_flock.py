@@ -224,3 +224,96 @@ def test_bad_arrays_are_refused_by_name():
         flock.step(positions, headings, dog[0], noise, graze)
     with pytest.raises(ValueError, match=r"graze must be a boolean array of shape \(2, 3\)"):
         flock.step(positions, headings, dog, noise, np.zeros((2, 3)))
+
+
+# -- the forces as a list, several dogs, fences and obstacles ------------------------------------
+
+
+def test_the_forces_are_a_list_of_weighted_terms_in_summing_order():
+    from dogsim.flock import FlockTerm, strombom_terms
+
+    params = FlockParams()
+    terms = strombom_terms(params)
+    assert [(t.term.name, t.weight, t.threatened) for t in terms] == [
+        ("inertia", 0.5, False), ("repulsion", 2.0, False), ("attraction", 1.05, True), ("dog_repulsion", 1.0, True),
+    ]
+    assert [t.term.name for t in StrombomFlock(params).terms] == [t.term.name for t in terms]
+    fenced = StrombomFlock(FlockParams(fence=300.0, obstacles=[(50.0, 50.0, 5.0)]))
+    assert [t.term.name for t in fenced.terms][4:] == ["fence", "obstacle_0"]
+    with pytest.raises(TypeError, match=r"extra_terms\[0\] must be a FlockTerm, got Inertia"):
+        StrombomFlock(extra_terms=[Inertia()])
+    with pytest.raises(ValueError, match=r"distinct names, got \['inertia'\]"):
+        StrombomFlock(extra_terms=[FlockTerm(Inertia(), 1.0)])
+
+
+def test_a_user_term_is_added_to_the_sum_without_editing_the_step():
+    from dogsim.flock import FlockTerm
+    from forcefit.terms import force_term
+
+    @force_term
+    def eastward(g):
+        return g.vector(np.ones_like(g.positions.x), np.zeros_like(g.positions.x))
+
+    positions, headings, dog = one_batch([[100.0, 100.0]], [[0.0, 1.0]], [0.0, 0.0])  # dog far away
+    graze = np.ones((1, 1), bool)
+    plain = StrombomFlock().step(positions, headings, dog, np.zeros_like(positions), graze)[0]
+    pushed = StrombomFlock(extra_terms=[FlockTerm(eastward(), 10.0)]).step(
+        positions, headings, dog, np.zeros_like(positions), graze
+    )[0]
+    np.testing.assert_allclose(plain[0, 0], [100.0, 101.0])  # grazes along its heading
+    expected = np.array([10.0, 0.5]) / np.hypot(10.0, 0.5)
+    np.testing.assert_allclose(pushed[0, 0] - positions[0, 0], expected)
+
+
+def test_several_dogs_repel_with_the_sum_of_unit_vectors_away_from_each_dog_within_r_s():
+    flock = StrombomFlock()
+    sheep = np.array([[[100.0, 100.0], [200.0, 200.0]]])
+    heads = np.zeros_like(sheep)
+    dogs = np.array([[[90.0, 100.0], [100.0, 130.0], [100.0, 250.0]]])  # W (10), N (30), far (150)
+    force = flock.forces(sheep, heads, dogs)["dog_repulsion"][0]
+    np.testing.assert_allclose(force[0], [1.0, -1.0])  # east from the first, south from the second
+    # the second sheep: only the third dog is within r_s = 65 (distance 111.8 > 65? no: 100.1)
+    np.testing.assert_allclose(force[1], [0.0, 0.0])
+    assert flock.disturbed(sheep, dogs).tolist() == [[True, False]]
+    # one dog as (n, 1, 2) is exactly the single-dog step
+    rng = np.random.default_rng(0)
+    positions = rng.uniform(80, 120, (3, 20, 2))
+    headings = np.repeat([[[1.0, 0.0]]], 20, axis=1).repeat(3, axis=0)
+    dog = rng.uniform(60, 140, (3, 2))
+    noise, graze = noise_from_uniforms(rng.random((3, 20, 2)), 0.05)
+    a = flock.step(positions, headings, dog, noise, graze)
+    b = flock.step(positions, headings, dog[:, None, :], noise, graze)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    # two dogs at the same place repel twice as much as one (a sum, not a mean)
+    twice = flock.forces(positions, headings, np.repeat(dog[:, None, :], 2, axis=1))["dog_repulsion"]
+    np.testing.assert_allclose(twice, 2.0 * flock.forces(positions, headings, dog)["dog_repulsion"])
+
+
+def test_the_fence_and_obstacles_push_sheep_inwards_and_away():
+    params = FlockParams(fence=200.0, obstacles=[(100.0, 100.0, 10.0)], wall_distance=5.0)
+    flock = StrombomFlock(params)
+    sheep = np.array([[[198.0, 50.0], [50.0, -3.0], [112.0, 100.0], [60.0, 60.0]]])
+    f = flock.forces(sheep, np.zeros_like(sheep), np.array([[0.0, 300.0]]))
+    np.testing.assert_allclose(f["fence"][0], [[-1.0, 0.0], [0.0, 1.0], [0.0, 0.0], [0.0, 0.0]])
+    np.testing.assert_allclose(f["obstacle_0"][0], [[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [0.0, 0.0]])
+    assert FlockParams().wall_terms() == []
+    assert "fence" not in FlockParams().to_dict()
+    assert params.to_dict()["obstacles"] == [[100.0, 100.0, 10.0]]
+
+
+def test_fence_obstacle_and_start_growth_errors_name_the_value():
+    with pytest.raises(ValueError, match=r"fence must hold the start square \[75, 150\]\^2 .* got fence=100"):
+        FlockParams(fence=100.0)
+    with pytest.raises(ValueError, match=r"obstacles\[0\] radius must be a positive finite number, got 0"):
+        FlockParams(obstacles=[(1.0, 2.0, 0.0)])
+    with pytest.raises(ValueError, match=r"obstacles must be a sequence of \(x, y, radius\) triples"):
+        FlockParams(obstacles=[(1.0, 2.0)])
+    params = FlockParams(start_density=0.04)
+    assert params.start_square(200) == (75.0, 150.0)  # 75 m holds 225 sheep at 0.04 per m^2
+    low, high = params.start_square(2000)
+    assert high - low == pytest.approx(np.sqrt(2000 / 0.04)) and (low + high) / 2 == 112.5
+    with pytest.raises(ValueError, match=r"start square of 5000 sheep at start_density=0.04 .* does not fit in the field"):
+        params.start_square(5000)
+    with pytest.raises(ValueError, match=r"does not fit in the fence \[0, 160\]\^2"):
+        FlockParams(start_density=0.04, fence=160.0).start_square(1000)

@@ -138,3 +138,69 @@ def test_the_thesis_variant_drives_at_0_6():
 def test_bad_dog_parameters_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         HeuristicDog(**kwargs)
+
+
+# -- several dogs, limited vision, the cooperative dogs -------------------------------------------
+
+
+def test_the_naive_dogs_each_run_the_heuristic_on_their_own():
+    from dogsim.env import HerdingSimulation
+
+    state = HerdingSimulation(30, episodes=3, seed=2, config=HerdingConfig(n_dogs=2)).state
+    both = HeuristicDog().command(state)
+    assert both.displacement.shape == (3, 2, 2)
+    for j in range(2):
+        alone = HeuristicDog().move(state.sheep, state.dogs[:, j], state.goal, r_a=2.0, dog_speed=1.5)
+        np.testing.assert_array_equal(both.displacement[:, j], alone.displacement)
+
+
+def test_a_dog_with_limited_vision_herds_what_it_sees_and_searches_when_it_sees_nothing():
+    from dogsim.shepherd import sight
+
+    sheep = np.array([[[100.0, 100.0], [104.0, 100.0], [250.0, 250.0]]])
+    config = HerdingConfig(vision_radius=20.0)
+    state = state_of(sheep[0], [90.0, 100.0], config)
+    assert state.visible[0, 0].tolist() == [True, True, False]
+    command = HeuristicDog().command(state)
+    assert not command.searching[0] and not command.collecting[0]  # 2 sheep 4 m apart: drive them
+    np.testing.assert_allclose(command.target[0], [102.0, 100.0] + 2.0 * np.sqrt(2) * np.array([102.0, 100.0]) / np.hypot(102.0, 100.0))
+    blind = state_of(sheep[0], [10.0, 290.0], config)
+    command = HeuristicDog().command(blind)
+    assert command.searching[0]
+    np.testing.assert_allclose(command.target[0], [112.5, 112.5])  # the start square's centre
+    near = state_of(sheep[0], [112.5, 122.5], config)  # within the orbit: walk round it
+    np.testing.assert_allclose(HeuristicDog().command(near).displacement[0], [-1.5, 0.0])
+    cone = sight(sheep, np.array([[[90.0, 100.0]]]), np.array([[[-1.0, 0.0]]]), 20.0, view_angle=90.0)
+    assert not cone.any()  # looking away, the dog sees nothing
+
+
+def test_the_cooperative_dogs_split_the_flock_and_drive_side_by_side():
+    from dogsim.shepherd import CooperativeDogs
+
+    rng = np.random.default_rng(0)
+    sheep = rng.normal(150.0, 3.0, (1, 100, 2))  # compact: drive
+    dogs = np.array([[[200.0, 160.0], [160.0, 200.0], [190.0, 190.0], [210.0, 150.0]]])
+    state = HerdingState.from_arrays(sheep, dogs)
+    command = CooperativeDogs().command(state)
+    assert not command.collecting.any()
+    targets = command.target[0]
+    centre = sheep[0].mean(axis=0)
+    np.testing.assert_allclose(np.linalg.norm(targets - centre, axis=1), 2.0 * np.sqrt(100))
+    gaps = np.linalg.norm(targets[:, None] - targets[None], axis=-1)[np.triu_indices(4, 1)]
+    assert gaps.min() > 5.0  # 20 m arc slots, 30 degrees apart: about 10 m
+    behind = centre / np.linalg.norm(centre)
+    cos = (targets - centre) @ behind / np.linalg.norm(targets - centre, axis=1)
+    np.testing.assert_allclose(np.sort(np.degrees(np.arccos(np.clip(cos, -1, 1)))), [15, 15, 45, 45], atol=1e-6)
+    # two dogs, spread flock: each collects a different sheep, in its own half
+    spread = np.concatenate([sheep[0], [[150.0, 260.0], [260.0, 150.0]]])[None]
+    state = HerdingState.from_arrays(spread, dogs[:, :2])
+    command = CooperativeDogs().command(state)
+    assert command.collecting.all()
+    assert np.linalg.norm(command.target[0, 0] - command.target[0, 1]) > 50.0
+
+
+def test_cooperative_dogs_herd_a_flock_home():
+    from dogsim.shepherd import CooperativeDogs
+
+    result = run(CooperativeDogs(), n_sheep=30, n_episodes=4, seed=0, config=HerdingConfig(n_dogs=2))
+    assert result.success.mean() >= 0.75
