@@ -72,7 +72,7 @@ def load_policy(spec: Any) -> Any:
         except TypeError as error:
             raise ValueError(f"{text!r} does not hold a policy: {error}") from None
         return policy
-    names = " or ".join(repr(n) for n in POLICIES)
+    names = ", ".join(repr(n) for n in POLICIES)
     raise ValueError(f"unknown policy {text!r}: expected {names} or a path to a saved policy (.joblib)")
 
 

@@ -147,7 +147,8 @@ def as_controller(policy: Any) -> Controller:
     if isinstance(policy, str | os.PathLike):
         text = os.fspath(policy)
         if text not in POLICIES:
-            names = " or ".join(repr(n) for n in POLICIES)
+            quoted = [repr(n) for n in POLICIES]
+            names = quoted[0] if len(quoted) == 1 else ", ".join(quoted[:-1]) + " or " + quoted[-1]
             raise ValueError(
                 f"unknown policy {text!r}: expected {names}, a controller or an observation policy "
                 "(read a saved policy with dogsim.policies.load_policy)"

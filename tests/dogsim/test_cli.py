@@ -34,7 +34,7 @@ def test_simulate_writes_a_picture(tmp_path, capsys):
 def test_unknown_policy_is_a_clear_error(capsys):
     assert main(["evaluate", "--policy", "foo", "--sheep", "5"]) == 2
     err = capsys.readouterr().err
-    assert "unknown policy 'foo': expected 'heuristic' or a path to a saved policy (.joblib)" in err
+    assert "unknown policy 'foo': expected 'heuristic', 'naive', 'cooperative', 'clusters' or a path to a saved policy (.joblib)" in err
 
 
 @pytest.mark.parametrize(

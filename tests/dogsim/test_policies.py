@@ -46,7 +46,7 @@ def test_is_saved_policy_reads_the_format_tag():
 
 
 def test_bad_specs_are_refused_by_name(tmp_path):
-    with pytest.raises(ValueError, match=r"unknown policy 'foo': expected 'heuristic' or a path to a saved policy \(\.joblib\)"):
+    with pytest.raises(ValueError, match=r"unknown policy 'foo': expected 'heuristic', 'naive', 'cooperative', 'clusters' or a path to a saved policy \(\.joblib\)"):
         load_policy("foo")
     with pytest.raises(FileNotFoundError, match="no saved policy at"):
         load_policy(str(tmp_path / "missing.joblib"))
