@@ -60,6 +60,7 @@ nav:
       - fish: studies/fish.md
       - bc_learning_curve: studies/bc_learning_curve.md
       - bc_generalisation: studies/bc_generalisation.md
+      - bc_curriculum: studies/bc_curriculum.md
       - performance: studies/performance.md
   - API reference:
       - forcefit:

@@ -70,6 +70,8 @@ SAVE_FORMAT = "dogsim.bc.BCPolicy"
 SAVE_FORMAT_VERSION = 1
 
 _DTYPES = {"float32": np.float32, "float64": np.float64}
+#: Adam's step-size schedules over the epochs of a fit (``BCPolicy.lr_schedule``)
+LR_SCHEDULES = ("constant", "linear")
 
 #: training epochs when ``max_iter`` is None, per encoding (see :class:`BCPolicy`)
 DEFAULT_EPOCHS: dict[str, int] = {"thesis": 80, "relative": 20}
@@ -135,6 +137,9 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
     batch_size : int, default 200
         Minibatch size (at most the number of training samples).
     learning_rate_init : float, default 1e-3
+    lr_schedule : {"constant", "linear"}, default "constant"
+        Adam's step size over the epochs of one :meth:`fit`: ``learning_rate_init`` throughout,
+        or falling linearly from it, ``learning_rate_init * (1 - e / E)`` in epoch e of E.
     max_iter : int or None, default None
         Epochs (passes over the data); None: :data:`DEFAULT_EPOCHS` of the encoding, 80 for
         ``"thesis"`` and 20 for ``"relative"`` (the thesis's absolute coordinates are slower to
@@ -182,6 +187,7 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         alpha: float = 1e-4,
         batch_size: int = 200,
         learning_rate_init: float = 1e-3,
+        lr_schedule: str = "constant",
         max_iter: int | None = None,
         early_stopping: bool = False,
         validation_fraction: float = 0.1,
@@ -199,6 +205,7 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         self.alpha = alpha
         self.batch_size = batch_size
         self.learning_rate_init = learning_rate_init
+        self.lr_schedule = lr_schedule
         self.max_iter = max_iter
         self.early_stopping = early_stopping
         self.validation_fraction = validation_fraction
@@ -218,6 +225,7 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         non_negative_number(self.alpha, "alpha")
         positive_int(self.batch_size, "batch_size")
         positive_number(self.learning_rate_init, "learning_rate_init")
+        one_of(LR_SCHEDULES)(self.lr_schedule, "lr_schedule")
         if self.max_iter is not None:
             positive_int(self.max_iter, "max_iter")
         positive_int(self.n_iter_no_change, "n_iter_no_change")
@@ -333,7 +341,9 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         network.set_params(batch_size=min(int(self.batch_size), int(y_train.size)))
         best_score, best_weights, stale = -math.inf, None, 0
         epochs = default_epochs(self.encoding) if self.max_iter is None else int(self.max_iter)
-        for _ in range(epochs):
+        for e in range(epochs):
+            if self.lr_schedule == "linear" and getattr(network, "_optimizer", None) is not None:
+                network._optimizer.learning_rate_init = float(self.learning_rate_init) * (1.0 - e / epochs)
             network.partial_fit(X_train, y_train, classes=CLASSES)
             self.n_iter_ += 1
             self.loss_curve_.append(float(network.loss_))

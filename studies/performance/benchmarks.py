@@ -147,6 +147,9 @@ class BCSettings:
     episodes: int = setting(125, check=positive_int, help="evaluation episodes")
     epochs: int | None = setting(None, check=optional(positive_int),
                                  help="training epochs (default: dogsim.bc.DEFAULT_EPOCHS per encoding)")
+    previous: bool = setting(True, help="skip training the previous defaults (PREVIOUS_TRAINING) in the same run")
+    success_sizes: tuple[int, ...] = setting((25, 70, 100), check=sequence_of(positive_int, empty=True), nargs="*",
+                                             help="flock sizes of the success comparison (not timed)")
     as_json: bool = _json_setting()
     blas_threads: int = _threads_setting()
 
@@ -167,6 +170,14 @@ TARGETS = {"sim_sheep_steps_per_s": 1_000_000.0, "sim_n": 100, "tv_s": 1.5, "tv_
 TV_RUNS = 3
 #: the time limit of every behavioural-cloning episode, demonstration or evaluation (the thesis's)
 BC_MAX_STEPS = 500
+#: the training of :class:`dogsim.bc.BCPolicy` before issue 16 made it faster, per encoding: the
+#: ``bc`` benchmark trains it too, in the same run, and reports the ratio of the times
+PREVIOUS_TRAINING: dict[str, dict[str, Any]] = {
+    "thesis": {"max_iter": 80, "lr_schedule": "constant", "learning_rate_init": 1e-3, "batch_size": 200,
+               "early_stopping": False},
+    "relative": {"max_iter": 20, "lr_schedule": "constant", "learning_rate_init": 1e-3, "batch_size": 200,
+                 "early_stopping": False},
+}
 
 
 # -- sim ------------------------------------------------------------------------------------
@@ -430,6 +441,8 @@ def bench_bc(
     seed: int = 0,
     eval_seed: int = 1000,
     max_steps: int = BC_MAX_STEPS,
+    previous: bool = False,
+    success_sizes: Sequence[int] = (),
 ) -> dict[str, Any]:
     """Behavioural cloning as ``dogsim train`` and ``dogsim evaluate`` run it (issue target: <= 60 s).
 
@@ -440,11 +453,18 @@ def bench_bc(
     compiled before the clock starts. Every episode (demonstration or evaluation) lasts at most
     ``max_steps`` steps (the default 500 is the thesis's time limit and the target's setting).
 
+    With ``previous``, the training of :data:`PREVIOUS_TRAINING` (the defaults before the faster
+    training) runs too, on the same demonstrations, after the current one, with its own evaluation,
+    and ``speedup_vs_previous`` is the ratio of the two totals (demonstrations + training +
+    evaluation). ``success_sizes``: both policies' success (and the heuristic's) on
+    ``eval_episodes`` episodes with each of these flock sizes (not timed).
+
     Returns
     -------
     dict
         Wall and CPU seconds of each stage and in total, success rates, samples, epochs, the
-        load average before and after, and the BLAS thread setting.
+        load average before and after, and the BLAS thread setting; with ``previous`` the same
+        for the previous training under ``"previous"``, and ``speedup_vs_previous``.
     """
     from dogsim.bc import BCPolicy
     from dogsim.demos import collect_demonstrations
@@ -468,6 +488,27 @@ def bench_bc(
     result = timed("evaluate", lambda: evaluate(policy, n_sheep, eval_episodes, eval_seed, max_steps))
     heuristic = evaluate("heuristic", n_sheep, eval_episodes, eval_seed, max_steps)
     total = {k: sum(s[k] for s in stages.values()) for k in ("wall_s", "cpu_s")}
+    extra: dict[str, Any] = {}
+    if previous:
+        ours = stages
+        stages = {"demonstrations": ours["demonstrations"]}
+        settings = PREVIOUS_TRAINING[encoding]
+        old = timed("fit", lambda: BCPolicy(encoding=encoding, random_state=seed, **settings).fit(demos))
+        old_result = timed("evaluate", lambda: evaluate(old, n_sheep, eval_episodes, eval_seed, max_steps))
+        old_total = {k: sum(s[k] for s in stages.values()) for k in ("wall_s", "cpu_s")}
+        extra["previous"] = {"settings": settings, "epochs": int(old.n_iter_), "stages": stages, "total": old_total,
+                             "success_rate": old_result.success_rate}
+        extra["speedup_vs_previous"] = old_total["wall_s"] / total["wall_s"]
+        extra["cpu_speedup_vs_previous"] = old_total["cpu_s"] / total["cpu_s"]
+        stages = ours
+    if success_sizes:
+        dogs = {"current": policy, "heuristic": "heuristic"}
+        if previous:
+            dogs["previous"] = old
+        extra["success_by_size"] = {
+            name: {str(n): evaluate(dog, n, eval_episodes, eval_seed, max_steps).success_rate for n in success_sizes}
+            for name, dog in dogs.items()
+        }
     return {
         "n_sheep": n_sheep,
         "n_demos": n_demos,
@@ -485,11 +526,13 @@ def bench_bc(
         "load_average_before": list(load_before),
         "load_average_after": list(os.getloadavg()),
         "cpu_count": os.cpu_count(),
+        **extra,
     }
 
 
 def _run_bc(settings: BCSettings) -> dict[str, Any]:
-    return {"runs": {e: bench_bc(settings.sheep, settings.demos, settings.episodes, settings.epochs, e)
+    return {"runs": {e: bench_bc(settings.sheep, settings.demos, settings.episodes, settings.epochs, e,
+                                 previous=settings.previous, success_sizes=settings.success_sizes)
                      for e in settings.encodings}}
 
 
@@ -507,6 +550,15 @@ def _table_bc(result: dict[str, Any]) -> str:
             f"  success {r['success_rate']:.3f}, heuristic {r['heuristic_success_rate']:.3f} on the same episodes; "
             f"load average {r['load_average_before'][0]:.2f} before, {r['load_average_after'][0]:.2f} after",
         ]
+        if "previous" in r:
+            p = r["previous"]
+            lines.append(
+                f"  previous training ({p['epochs']} epochs, {p['settings']}): total {p['total']['wall_s']:.1f} s wall "
+                f"({p['total']['cpu_s']:.1f} s CPU), success {p['success_rate']:.3f}; speedup_vs_previous "
+                f"{r['speedup_vs_previous']:.2f} (CPU {r['cpu_speedup_vs_previous']:.2f})"
+            )
+        for name, rates in r.get("success_by_size", {}).items():
+            lines.append(f"  success of the {name} dog: " + ", ".join(f"N={n}: {v:.3f}" for n, v in rates.items()))
     threads = [p["threads"] for p in result["threads"]["threadpools"]]
     lines.append(f"BLAS/OpenMP threads {threads} (limit {result['threads']['blas_threads_limit']})")
     return "\n".join(lines)
@@ -578,6 +630,7 @@ __all__ = [
     "Benchmark",
     "FitSettings",
     "SimSettings",
+    "PREVIOUS_TRAINING",
     "bench_bc",
     "bench_fit",
     "bench_sim",

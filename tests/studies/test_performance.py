@@ -340,3 +340,13 @@ def test_the_slopes_and_verdicts():
     assert performance._verdict(None, 1.5, "<=") == "not run"
     assert performance._verdict(1.5, 1.5, "<=") == "MET" and performance._verdict(1.6, 1.5, "<=") == "MISSED"
     assert performance._verdict(1e6, 1e6, ">=") == "MET" and performance._verdict(9e5, 1e6, ">=") == "MISSED"
+
+
+def test_the_bc_benchmark_trains_the_previous_defaults_in_the_same_run_and_reports_the_ratio():
+    from studies.performance.benchmarks import PREVIOUS_TRAINING, bench_bc
+
+    r = bench_bc(4, 1, 2, 1, "relative", max_steps=20, previous=True, success_sizes=(4, 6))
+    assert r["previous"]["epochs"] == PREVIOUS_TRAINING["relative"]["max_iter"] and r["epochs"] == 1
+    assert r["speedup_vs_previous"] == pytest.approx(r["previous"]["total"]["wall_s"] / r["total"]["wall_s"])
+    assert set(r["success_by_size"]) == {"current", "previous", "heuristic"}
+    assert set(r["success_by_size"]["previous"]) == {"4", "6"}

@@ -1,0 +1,447 @@
+"""Behavioural cloning beyond the thesis: its chapter 3 setup beside ours, and curriculum learning.
+
+::
+
+    python -m studies.bc_curriculum [--out DIR] [--quick] [--setups chapter2 chapter3]
+        [--encodings thesis relative] [--curve-demos 5 20 40 80 125 150] [--test-sizes 5 25 50 70 100 150]
+        [--budget 40] [--schedules 5,10,25 10,25,50 5::15,10::25,25] [--eval-episodes 125] [--n-jobs 2]
+
+What is run, per setup (``chapter2``: the toolkit's task, the thesis's chapter 2 field;
+``chapter3``: :meth:`dogsim.env.HerdingConfig.thesis_chapter3`, the environment of the thesis's
+chapter 3 experiments, shepherd_gym's) and per encoding:
+
+* **the heuristic** on ``eval_episodes`` episodes (seed ``eval_seed``) at every test size and at
+  25, 70 and 100 sheep, beside shepherd_gym's own heuristic (40/40 at 25, 11/16 at 70, 3/10 at
+  100). In chapter 2 the heuristic is Strömbom's dog (:class:`dogsim.shepherd.HeuristicDog`, as in
+  the other studies); in chapter 3 it is shepherd_gym's, the heuristic snapped to the eight actions
+  (:class:`dogsim.demos.SnappedExpert`), which is also every setup's demonstrator;
+* **the learning curve**: plain cloning (:class:`dogsim.bc.CloningRecipe` with ``setup=``) on t
+  demonstrations with ``train_sheep`` sheep, its error rate at ``train_sheep`` against t, with the
+  log-log slope beside the thesis's t^-2;
+* **generalisation and curriculum at an equal budget** of ``budget`` demonstration episodes:
+  plain cloning on ``train_sheep`` sheep, DAgger (the same demonstrations, then
+  ``dagger_rounds`` rounds of the learner driving with ``train_sheep`` sheep), and every
+  curriculum schedule of ``schedules`` (:func:`dogsim.bc.parse_curriculum`: the budget split over
+  the stages, ``N::SPREAD`` a stage whose sheep start within +-SPREAD;
+  :func:`dogsim.bc.train_curriculum`), each evaluated at every test size.
+
+Every policy trains on seed ``seed``'s episodes and is evaluated on the same episodes of
+``eval_seed`` (never a training seed). ``max_steps`` counts decisions: 500 actions in either
+setup (1,500 simulator steps in chapter 3). Files in ``--out`` (default
+``results/bc_curriculum``): ``heuristic.csv``, ``curve.csv``, ``grid.csv`` (one row per policy,
+setup, encoding and test size, with Wilson intervals), ``curve.png``, ``grid.png``,
+``summary.json``, ``report.md``; ``cache/`` holds one JSON per finished cell.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from dogsim.bc import BCPolicy, CloningRecipe, parse_curriculum, setup_config, train_curriculum, training_epochs
+from dogsim.demos import SnappedExpert
+from dogsim.encodings import ENCODINGS
+from dogsim.env import SETUPS
+from dogsim.evaluate import evaluate, wilson_interval
+from studies._common import (
+    Result,
+    StudyConfig,
+    StudyDefinition,
+    digest,
+    finish,
+    items_of,
+    json_ready,
+    non_negative_int,
+    optional,
+    positive_int,
+    positive_ints,
+    run_cells,
+    sequence_of,
+    setting,
+    start,
+)
+from studies._common.cells import cached_cell
+from studies.bc_learning_curve import dog_setting, loglog_slope
+
+#: bump when a cell's computation changes, so stale caches are not reused
+CELL_VERSION = 1
+
+#: shepherd_gym's heuristic in its own environment (successes, episodes) by flock size, and the
+#: thesis's cloned dog (Fig. 3.4: trained on 25 sheep, 50 % up to 70 sheep, 20 % up to 100)
+REFERENCE = {
+    "shepherd_gym_heuristic": {25: (40, 40), 70: (11, 16), 100: (3, 10)},
+    "thesis_bc_trained_on_25": {70: 0.5, 100: 0.2},
+    "thesis_learning_curve_slope": -2.0,
+}
+
+
+def _schedule_check(value: Any, name: str) -> tuple[str, ...]:
+    values = tuple(str(v) for v in value)
+    for v in values:
+        parse_curriculum(v, n_demos=max(1, len(v.split(","))))
+    return values
+
+
+@dataclass(frozen=True)
+class CurriculumConfig(StudyConfig):
+    """Settings of the study (each field's help is its option's in ``--help``).
+
+    Parameters
+    ----------
+    setups : tuple of str, default ("chapter2", "chapter3")
+    encodings : tuple of str, default ("thesis", "relative")
+    train_sheep : int, default 25
+        Flock size of plain cloning, DAgger and the learning curve.
+    curve_demos : tuple of int, default (5, 20, 40, 80, 125, 150)
+    test_sizes : tuple of int, default (5, 25, 50, 70, 100, 150)
+    budget : int, default 40
+        Demonstration episodes of every policy of the equal-budget comparison.
+    schedules : tuple of str, default ("5,10,25", "10,25,50", "5::15,10::25,25")
+    dagger_rounds : int, default 2
+    heuristic_sizes : tuple of int, default (25, 70, 100)
+    seed, eval_seed : int, default 0, 1000
+    epochs : int or None
+        Epochs of plain cloning and of every curriculum stage (default: the encoding's).
+    hidden_layer_sizes, eval_episodes, max_steps, dagger_episodes, dagger_epochs, n_jobs
+        As in :mod:`studies.bc_learning_curve`.
+    """
+
+    study: ClassVar[str] = "bc_curriculum"
+
+    setups: tuple[str, ...] = setting(SETUPS, check=items_of(SETUPS), help="the tasks (dogsim.env.SETUPS)")
+    encodings: tuple[str, ...] = setting(("thesis", "relative"), check=items_of(tuple(ENCODINGS)),
+                                         help="what the policies observe (dogsim.encodings)")
+    train_sheep: int = setting(25, quick=6, check=positive_int, help="flock size of plain cloning and DAgger")
+    curve_demos: tuple[int, ...] = setting((5, 20, 40, 80, 125, 150), quick=(2, 4), metavar="T", check=positive_ints,
+                                           help="demonstration counts of the learning curve")
+    test_sizes: tuple[int, ...] = setting((5, 25, 50, 70, 100, 150), quick=(4, 6), metavar="N", check=positive_ints,
+                                          help="flock sizes every equal-budget policy is tested on")
+    budget: int = setting(40, quick=3, check=positive_int, help="demonstrations of every equal-budget policy")
+    schedules: tuple[str, ...] = setting(("5,10,25", "10,25,50", "5::15,10::25,25"), quick=("3,6",),
+                                         metavar="SCHEDULE", check=_schedule_check,
+                                         help="curriculum schedules N[:DEMOS[:SPREAD]],... (dogsim train --curriculum)")
+    dagger_rounds: int = setting(2, quick=1, check=non_negative_int, help="DAgger rounds at the equal budget (0: none)")
+    heuristic_sizes: tuple[int, ...] = setting((25, 70, 100), quick=(6,), metavar="N", check=positive_ints,
+                                               help="flock sizes of the heuristic's check against shepherd_gym's")
+    seed: int = setting(0, check=non_negative_int, help="training seed")
+    eval_seed: int = dog_setting("eval_seed")
+    epochs: int | None = setting(None, quick=2, check=optional(positive_int),
+                                 help="epochs of plain cloning and of each curriculum stage (default: the encoding's)")
+    hidden_layer_sizes: tuple[int, ...] = dog_setting("hidden_layer_sizes")
+    eval_episodes: int = dog_setting("eval_episodes")
+    max_steps: int = dog_setting("max_steps", help="time limit of every episode in decisions (actions)")
+    dagger_episodes: int = dog_setting("dagger_episodes")
+    dagger_epochs: int = dog_setting("dagger_epochs")
+    n_jobs: int = dog_setting("n_jobs")
+
+    def check(self) -> None:
+        """A separate evaluation seed."""
+        if self.seed == self.eval_seed:
+            raise ValueError(f"eval_seed must differ from the training seed {self.seed}, got {self.eval_seed}")
+
+    def recipe(self, setup: str, encoding: str, n_demos: int, dagger: bool = False) -> CloningRecipe:
+        """Plain cloning (or DAgger) on ``n_demos`` demonstrations with ``train_sheep`` sheep."""
+        return CloningRecipe(
+            encoding=encoding, n_sheep=self.train_sheep, n_demos=n_demos, seed=self.seed,
+            epochs=training_epochs(n_demos, encoding, epochs=self.epochs), hidden_layer_sizes=self.hidden_layer_sizes,
+            max_steps=self.max_steps, setup=setup, dagger_rounds=self.dagger_rounds if dagger else 0,
+            dagger_episodes=self.dagger_episodes, dagger_epochs=self.dagger_epochs,
+        )
+
+
+# -- cells (module level: joblib workers import them) ---------------------------------------------
+
+#: the settings a trained policy's cell depends on (its cache key)
+_CELL_SETTINGS = ("train_sheep", "budget", "dagger_rounds", "seed", "eval_seed", "epochs", "hidden_layer_sizes",
+                  "eval_episodes", "max_steps", "dagger_episodes", "dagger_epochs")
+
+
+def _evaluate_all(policy: Any, setup: str, sizes: tuple[int, ...], config: CurriculumConfig) -> dict[str, Any]:
+    task = setup_config(setup, config.max_steps)
+    out = {}
+    for n in sizes:
+        result = evaluate(policy, n, config.eval_episodes, config.eval_seed, config=task)
+        out[str(n)] = {"success": result.success.tolist(), "steps": result.steps.tolist()}
+    return out
+
+
+def _heuristic_cell(config: CurriculumConfig, setup: str, sizes: tuple[int, ...], cache: str) -> dict[str, Any]:
+    key = {"version": CELL_VERSION, "setup": setup, "sizes": list(sizes), "episodes": config.eval_episodes,
+           "eval_seed": config.eval_seed, "max_steps": config.max_steps}
+
+    def compute() -> dict[str, Any]:
+        dog = SnappedExpert() if setup == "chapter3" else "heuristic"
+        return {"name": "heuristic", "setup": setup, "by_size": _evaluate_all(dog, setup, sizes, config)}
+
+    return cached_cell(Path(cache) / f"heuristic_{setup}_{digest(key)}.json", key, compute)
+
+
+def _policy_cell(config: CurriculumConfig, setup: str, encoding: str, kind: str, spec: Any,
+                 sizes: tuple[int, ...], cache: str) -> dict[str, Any]:
+    """Train one policy (``kind`` "bc", "dagger" with ``spec`` demonstrations, or "curriculum" with
+    ``spec`` a schedule) and evaluate it at ``sizes``; cached."""
+    settings = {name: getattr(config, name) for name in _CELL_SETTINGS}
+    key = {"version": CELL_VERSION, "setup": setup, "encoding": encoding, "kind": kind, "spec": spec,
+           "sizes": list(sizes), "settings": json_ready(settings)}
+
+    def compute() -> dict[str, Any]:
+        if kind == "curriculum":
+            stages = parse_curriculum(spec, n_demos=config.budget)
+            if config.epochs is not None:
+                stages = [type(s)(**{**s.__dict__, "epochs": config.epochs}) for s in stages]
+            policy = BCPolicy(encoding=encoding, hidden_layer_sizes=config.hidden_layer_sizes,
+                              random_state=config.seed)
+            trained = train_curriculum(policy, stages, seed=config.seed, config=setup_config(setup, config.max_steps),
+                                       episodes_per_round=config.dagger_episodes, dagger_epochs=config.dagger_epochs)
+        else:
+            trained = config.recipe(setup, encoding, int(spec), dagger=kind == "dagger").train()
+        policy = trained.policy
+        return {"name": f"{kind} {spec}", "setup": setup, "encoding": encoding, "kind": kind, "spec": spec,
+                "n_samples": int(policy.n_samples_fit_), "epochs": int(policy.n_iter_),
+                "by_size": _evaluate_all(policy, setup, sizes, config)}
+
+    tag = f"{kind}_{setup}_{encoding}_{str(spec).replace(',', '-').replace(':', '_')}"
+    return cached_cell(Path(cache) / f"{tag}_{digest(key)}.json", key, compute)
+
+
+# -- tables and figures ---------------------------------------------------------------------------
+
+
+def rows_of(cells: list[dict[str, Any]]) -> pd.DataFrame:
+    """One row per (cell, flock size): success with its Wilson interval, median steps."""
+    rows = []
+    for cell in cells:
+        for n, record in cell["by_size"].items():
+            success = np.asarray(record["success"], dtype=bool)
+            k = int(success.sum())
+            low, high = wilson_interval(k, success.size)
+            steps = np.asarray(record["steps"])[success]
+            rows.append({"setup": cell["setup"], "encoding": cell.get("encoding", "-"), "kind": cell.get("kind", "heuristic"),
+                         "policy": cell["name"], "n_sheep": int(n), "successes": k, "n_episodes": int(success.size),
+                         "success_rate": k / success.size, "ci95_low": low, "ci95_high": high,
+                         "median_steps": float(np.median(steps)) if k else math.nan})
+    return pd.DataFrame(rows)
+
+
+def grid_table(grid: pd.DataFrame, heuristic: pd.DataFrame) -> pd.DataFrame:
+    """Success per policy (rows) and test size (columns), per setup and encoding, with the heuristic's rows."""
+    wide = grid.pivot_table(index=["setup", "encoding", "policy"], columns="n_sheep", values="success_rate")
+    expert = heuristic[heuristic["n_sheep"].isin(wide.columns)].pivot_table(
+        index=["setup", "encoding", "policy"], columns="n_sheep", values="success_rate")
+    return pd.concat([wide, expert]).sort_index()
+
+
+def curve_figure(curve: pd.DataFrame, heuristic: pd.DataFrame, train_sheep: int) -> Figure:
+    """Error rate against demonstrations (log-log), per setup and encoding, with the heuristic's level."""
+    setups = sorted(curve["setup"].unique())
+    figure = Figure(figsize=(5 * len(setups), 4))
+    axes = np.atleast_1d(figure.subplots(1, len(setups)))
+    for ax, setup in zip(axes, setups, strict=True):
+        for encoding, rows in curve[curve["setup"] == setup].groupby("encoding"):
+            rows = rows.sort_values("demos")
+            ax.plot(rows["demos"], np.maximum(1 - rows["success_rate"], 1e-3), marker="o", label=f"BC ({encoding})")
+        h = heuristic[(heuristic["setup"] == setup) & (heuristic["n_sheep"] == train_sheep)]
+        if len(h):
+            ax.axhline(max(1 - float(h["success_rate"].iloc[0]), 1e-3), color="k", ls="--", label="heuristic")
+        t = np.array([curve["demos"].min(), curve["demos"].max()], float)
+        ax.plot(t, 0.5 * (t / t[0]) ** -2.0, color="0.6", ls=":", label="t^-2 (thesis)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("demonstration episodes t")
+        ax.set_ylabel(f"error rate at {train_sheep} sheep")
+        ax.set_title(setup)
+        ax.legend(fontsize=8)
+    figure.tight_layout()
+    return figure
+
+
+def grid_figure(grid: pd.DataFrame, heuristic: pd.DataFrame) -> Figure:
+    """Success against test size per setup (columns) and encoding (rows), every policy and the heuristic."""
+    setups, encodings = sorted(grid["setup"].unique()), sorted(grid["encoding"].unique())
+    figure = Figure(figsize=(5 * len(setups), 3.6 * len(encodings)))
+    axes = np.asarray(figure.subplots(len(encodings), len(setups), squeeze=False))
+    for i, encoding in enumerate(encodings):
+        for j, setup in enumerate(setups):
+            ax = axes[i, j]
+            for name, rows in grid[(grid["setup"] == setup) & (grid["encoding"] == encoding)].groupby("policy"):
+                rows = rows.sort_values("n_sheep")
+                ax.plot(rows["n_sheep"], rows["success_rate"], marker="o", label=name)
+            h = heuristic[heuristic["setup"] == setup].sort_values("n_sheep")
+            ax.plot(h["n_sheep"], h["success_rate"], color="k", ls="--", label="heuristic")
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_title(f"{setup}, {encoding} encoding")
+            ax.set_xlabel("sheep at test")
+            ax.set_ylabel("success rate")
+            ax.legend(fontsize=7)
+    figure.tight_layout()
+    return figure
+
+
+def _fmt_rate(value: Any) -> str:
+    return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.2f}"
+
+
+def _markdown(config: CurriculumConfig, summary: dict[str, Any], heuristic: pd.DataFrame, curve: pd.DataFrame,
+              table: pd.DataFrame) -> str:
+    lines = ["# Behavioural cloning in the thesis's two setups, and curriculum learning", "",
+             f"Training seed {config.seed}; every dog evaluated on the same {config.eval_episodes} episodes of seed "
+             f"{config.eval_seed} per flock size, at most {config.max_steps} actions (95 % Wilson intervals).", "",
+             "## The heuristic against shepherd_gym's", "",
+             "| setup | N | ours | 95 % interval | shepherd_gym | its 95 % interval | intervals overlap |",
+             "|---|---:|---:|---|---:|---|---|"]
+    for row in summary["heuristic_check"]:
+        lines.append(f"| {row['setup']} | {row['n_sheep']} | {row['successes']}/{row['n_episodes']} | "
+                     f"{row['ci95_low']:.2f}-{row['ci95_high']:.2f} | {row['reference']} | "
+                     f"{row['reference_low']:.2f}-{row['reference_high']:.2f} | {row['overlap']} |")
+    lines += ["", "## Learning curve (plain cloning, error rate at "
+              f"{config.train_sheep} sheep)", "",
+              "| setup | encoding | " + " | ".join(f"t={t}" for t in config.curve_demos) + " | log-log slope (thesis -2) |",
+              "|---|---|" + "---:|" * (len(config.curve_demos) + 1)]
+    for (setup, encoding), rows in curve.groupby(["setup", "encoding"]):
+        by_t = dict(zip(rows["demos"], 1 - rows["success_rate"], strict=True))
+        fit = summary["slopes"][setup][encoding]
+        lines.append(f"| {setup} | {encoding} | " + " | ".join(_fmt_rate(by_t.get(t)) for t in config.curve_demos)
+                     + f" | {_fmt_rate(fit['slope'])} |")
+    lines += ["", "![learning curve](curve.png)", "",
+              f"## Equal budget: {config.budget} demonstrations (plain cloning and DAgger with {config.train_sheep} "
+              "sheep, curricula)", "",
+              "Success rate by test size; the thesis's dog trained on 25 sheep: 0.50 at 70 and 0.20 at 100 (Fig. 3.4).", "",
+              "| setup | encoding | policy | " + " | ".join(f"N={n}" for n in table.columns) + " |",
+              "|---|---|---|" + "---:|" * len(table.columns)]
+    for (setup, encoding, policy), values in table.iterrows():
+        lines.append(f"| {setup} | {encoding} | {policy} | " + " | ".join(_fmt_rate(v) for v in values) + " |")
+    lines += ["", "![success by test size](grid.png)", "", "## Findings", ""]
+    lines += [f"- {line}" for line in summary["findings"]]
+    return "\n".join(lines) + "\n"
+
+
+def _findings(config: CurriculumConfig, grid: pd.DataFrame, heuristic_check: list[dict[str, Any]]) -> list[str]:
+    out = []
+    agree = [r for r in heuristic_check if r["setup"] == "chapter3"]
+    if agree:
+        out.append("chapter 3 heuristic against shepherd_gym's: " + ", ".join(
+            f"N={r['n_sheep']} {r['success_rate']:.2f} vs {r['reference']} ({'overlapping' if r['overlap'] else 'disjoint'} intervals)"
+            for r in agree))
+    for setup in sorted(grid["setup"].unique()):
+        for encoding in sorted(grid["encoding"].unique()):
+            rows = grid[(grid["setup"] == setup) & (grid["encoding"] == encoding)]
+            plain = rows[rows["kind"] == "bc"]
+            for n in (70, 100):
+                at = rows[rows["n_sheep"] == n]
+                cur = at[at["kind"] == "curriculum"]
+                base = plain[plain["n_sheep"] == n]
+                if cur.empty or base.empty:
+                    continue
+                best = cur.sort_values("success_rate", ascending=False).iloc[0]
+                ref = float(base["success_rate"].iloc[0])
+                out.append(f"{setup}, {encoding}: best schedule at N={n} is {best['policy']} "
+                           f"({best['success_rate']:.2f}, plain cloning {ref:.2f}: {best['success_rate'] - ref:+.2f})")
+    return out
+
+
+def run(config: CurriculumConfig | None = None) -> Result:
+    """Run the study (see the module docstring) and write its files."""
+    config, out, clock = start(CurriculumConfig, config)
+    cache = out / "cache"
+    cache.mkdir(exist_ok=True)
+    sizes = tuple(sorted(set(config.test_sizes) | set(config.heuristic_sizes) | {config.train_sheep}))
+    heuristic_cells = run_cells(config.study, _heuristic_cell, [(config, s, sizes, str(cache)) for s in config.setups],
+                                config.n_jobs, config.verbose, "heuristic", lambda c: f"heuristic, {c['setup']}")
+    jobs = []
+    for setup in config.setups:
+        for encoding in config.encodings:
+            for t in config.curve_demos:
+                if t != config.budget:
+                    jobs.append((config, setup, encoding, "bc", int(t), (config.train_sheep,), str(cache)))
+            jobs.append((config, setup, encoding, "bc", config.budget, tuple(config.test_sizes), str(cache)))
+            if config.dagger_rounds:
+                jobs.append((config, setup, encoding, "dagger", config.budget, tuple(config.test_sizes), str(cache)))
+            for schedule in config.schedules:
+                jobs.append((config, setup, encoding, "curriculum", schedule, tuple(config.test_sizes), str(cache)))
+    cells = run_cells(config.study, _policy_cell, jobs, config.n_jobs, config.verbose, "policies",
+                      lambda c: f"{c['name']} ({c['setup']}, {c['encoding']}): {c['n_samples']} samples, {c['epochs']} epochs")
+    heuristic = rows_of(heuristic_cells)
+    everything = rows_of(cells)
+    trained_on = everything[everything["n_sheep"] == config.train_sheep]
+    curve = trained_on[trained_on["kind"] == "bc"].copy()
+    curve["demos"] = curve["policy"].str.split(" ").str[1].astype(int)
+    curve = curve[curve["demos"].isin(config.curve_demos)].drop_duplicates(["setup", "encoding", "demos"])
+    budget_names = {f"bc {config.budget}", f"dagger {config.budget}", *(f"curriculum {s}" for s in config.schedules)}
+    grid = everything[everything["policy"].isin(budget_names) & everything["n_sheep"].isin(config.test_sizes)]
+    table = grid_table(grid, heuristic.assign(encoding="-"))
+
+    heuristic_check = []
+    for row in heuristic[heuristic["n_sheep"].isin(config.heuristic_sizes)].itertuples():
+        ref = REFERENCE["shepherd_gym_heuristic"].get(row.n_sheep)
+        if ref is None:
+            continue
+        low, high = wilson_interval(*ref)
+        heuristic_check.append({"setup": row.setup, "n_sheep": row.n_sheep, "successes": row.successes,
+                                "n_episodes": row.n_episodes, "success_rate": row.success_rate,
+                                "ci95_low": row.ci95_low, "ci95_high": row.ci95_high,
+                                "reference": f"{ref[0]}/{ref[1]}", "reference_low": low, "reference_high": high,
+                                "overlap": bool(row.ci95_low <= high and low <= row.ci95_high)})
+    slopes = {setup: {encoding: loglog_slope(rows["demos"].to_numpy(), 1 - rows["success_rate"].to_numpy())
+                      for encoding, rows in curve[curve["setup"] == setup].groupby("encoding")}
+              for setup in curve["setup"].unique()}
+    heuristic.to_csv(out / "heuristic.csv", index=False)
+    curve.to_csv(out / "curve.csv", index=False)
+    grid.to_csv(out / "grid.csv", index=False)
+    figures = {"curve": out / "curve.png", "grid": out / "grid.png"}
+    curve_figure(curve, heuristic, config.train_sheep).savefig(figures["curve"], dpi=110)
+    grid_figure(grid, heuristic).savefig(figures["grid"], dpi=110)
+    findings = _findings(config, grid, heuristic_check)
+    summary = {
+        "settings": config.record(),
+        "reference": json_ready({k: ({str(n): v for n, v in r.items()} if isinstance(r, dict) else r)
+                                 for k, r in REFERENCE.items()}),
+        "heuristic_check": heuristic_check,
+        "slopes": slopes,
+        "grid": {f"{s}|{e}|{p}": {str(n): float(v) for n, v in values.items() if not math.isnan(v)}
+                 for (s, e, p), values in table.iterrows()},
+        "findings": findings,
+    }
+    seconds = clock()
+    return finish(Result(config, out, {"heuristic": heuristic, "curve": curve, "grid": grid}, figures, seconds=seconds),
+                  summary, _markdown(config, summary, heuristic, curve, table), shown=findings)
+
+
+def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The combined report's rows: the chapter 3 heuristic, and the findings at 70 and 100 sheep."""
+    rows = []
+    check = [r for r in summary.get("heuristic_check", []) if r["setup"] == "chapter3"]
+    if check:
+        rows.append(("heuristic in the chapter 3 setup (shepherd_gym)", ", ".join(r["reference"] for r in check),
+                     ", ".join(f"{r['successes']}/{r['n_episodes']}" for r in check)))
+    rows += [("curriculum vs plain cloning", "(not in the thesis)", line) for line in summary.get("findings", [])[1:3]]
+    return rows
+
+
+#: the reduced sizes of ``python -m studies reproduce --quick`` (``make run``)
+REDUCED = {
+    "setups": ("chapter2",), "encodings": ("relative",), "curve_demos": (5, 20), "test_sizes": (5, 25, 70, 100),
+    "budget": 20, "schedules": ("5,10,25",), "dagger_rounds": 0, "eval_episodes": 20, "heuristic_sizes": (25,),
+}
+
+#: the study's definition: its command line and ``python -m studies reproduce`` entry
+STUDY = StudyDefinition(
+    CurriculumConfig, run, headline_rows,
+    description="Behavioural cloning in the thesis's chapter 3 setup beside ours, and curriculum learning.",
+    quick_reproduction=REDUCED,
+)
+main = STUDY.main
+reproduce = STUDY.reproduce
+
+__all__ = ["REFERENCE", "STUDY", "CurriculumConfig", "curve_figure", "grid_figure", "grid_table", "headline_rows",
+           "main", "reproduce", "rows_of", "run"]
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
