@@ -4,6 +4,7 @@
 
     forcefit fit DATA.csv --library harem --grouping shared -o coefficients.csv
     forcefit fit DATA.csv --library herder -o herder.csv   # the herder's rows, threshold row
+    forcefit fit DATA.csv --grouping shared --delays 0:10   # reaction delays estimated first
     forcefit terms
     forcefit evaluate DATA.csv --coefficients coefficients.csv --library harem --json
 
@@ -187,8 +188,20 @@ def cmd_fit(args: argparse.Namespace) -> int:
     elif args.switch != "spread" or args.goal is not None:
         raise ValueError("--switch and --goal apply to --library herder only")
     target = args.target
+    library = make_library(args.library, args.width)
+    delays = None
+    if args.delays is not None:
+        from forcefit.delays import estimate_delays
+
+        low, high = _delay_range(args.delays)
+        delays = estimate_delays(
+            data, library, range(low, high + 1), target=target, grouping=args.grouping,
+            min_speed=args.min_speed, min_displacement=args.min_displacement,
+            n_bootstrap=args.bootstrap, seed=0, fit_model=False,
+        )
+        library = delays.library
     model = ForceModel(
-        library=make_library(args.library, args.width),
+        library=library,
         regressor=make_regressor(args.regressor, args.alpha, args.l1_ratio),
         grouping=args.grouping,
         target=target,
@@ -199,8 +212,13 @@ def cmd_fit(args: argparse.Namespace) -> int:
     model.fit(data)
     seconds = time.perf_counter() - start
     table = model.coefficients_
+    columns = ["instance", "individual", "term", "value"]
+    if delays is not None:  # each term's estimated delay and interval beside its coefficients
+        delays.model = model
+        table = delays.table()
+        columns += ["delay", "delay_low", "delay_high"]
     if args.output:
-        table[["instance", "individual", "term", "value"]].to_csv(args.output, index=False)
+        table[columns].to_csv(args.output, index=False)
         spec = {
             "library": args.library,
             "width": args.width,
@@ -208,10 +226,18 @@ def cmd_fit(args: argparse.Namespace) -> int:
             "grouping": args.grouping,
             "terms": list(model.terms_),
         }
+        if delays is not None:
+            spec["delays"] = delays.delays
         model_spec_path(args.output).write_text(json.dumps(spec, indent=2) + "\n")
     if args.json:
-        print(json.dumps(_fit_summary(model, data, seconds), indent=2))
+        summary = _fit_summary(model, data, seconds)
+        if delays is not None:
+            summary["delays"] = delays.intervals.to_dict(orient="records")
+        print(json.dumps(summary, indent=2))
     else:
+        if delays is not None:
+            print(f"reaction delays (frames; {args.bootstrap} bootstrap replicates over instances):")
+            print(delays.intervals.to_string(index=False))
         print(model)
         print(f"score ({'velocity R²' if target == 'velocity' else '1 - directional error'}): "
               f"{model.score(data):.4f}; {len(model.groups_)} fit(s) in {seconds:.3f} s")
@@ -221,6 +247,16 @@ def cmd_fit(args: argparse.Namespace) -> int:
         if args.output:
             print(f"coefficients written to {args.output}")
     return 0
+
+
+def _delay_range(text: str) -> tuple[int, int]:
+    try:
+        low, high = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise ValueError(f"--delays must be LOW:HIGH (integer frames), got {text!r}") from None
+    if low > high:
+        raise ValueError(f"--delays must be LOW:HIGH with LOW <= HIGH, got {text!r}")
+    return low, high
 
 
 def cmd_terms(args: argparse.Namespace) -> int:
@@ -357,6 +393,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goal", default=None, metavar="X,Y",
                    help="--library herder: where the herder drives to, if known (else behind is "
                         "relative to the group's direction of motion)")
+    p.add_argument("--delays", default=None, metavar="LOW:HIGH",
+                   help="estimate every term's reaction delay among LOW..HIGH frames first "
+                        "(forcefit.delays), fit at the estimates, and report them beside the "
+                        "coefficients")
+    p.add_argument("--bootstrap", type=int, default=100, metavar="N",
+                   help="--delays: bootstrap replicates over instances for the intervals")
     p.set_defaults(func=cmd_fit)
 
     p = sub.add_parser("terms", help="list the built-in force terms")

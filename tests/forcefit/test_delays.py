@@ -186,3 +186,23 @@ def test_estimate_delays_checks_its_arguments():
         estimate_delays(data, harem(), {"repulsion": [0, 100]}, n_bootstrap=0)
     with pytest.raises(ValueError, match="not in the library"):
         estimate_delays(data, harem(), {"wall": [0, 1]}, n_bootstrap=0)
+
+
+def test_cli_fit_reports_estimated_delays(tmp_path, capsys):
+    import pandas as pd
+
+    from forcefit.cli import main
+    from forcefit.data import write_csv
+
+    data, _ = synthetic.harem(n_instances=2, durations=[3.0, 3.0], seed=2, delays={"herder_repulsion": 2})
+    path = tmp_path / "harem.csv"
+    write_csv(data, path)
+    out = tmp_path / "coef.csv"
+    argv = ["fit", str(path), "--grouping", "shared", "--width", "1", "--delays", "0:3", "--bootstrap", "2", "-o", str(out)]
+    assert main(argv) == 0
+    assert "reaction delays" in capsys.readouterr().out
+    table = pd.read_csv(out)
+    assert {"delay", "delay_low", "delay_high"} <= set(table.columns)
+    assert set(table.loc[table["term"] == "inertia", "delay"]) == {0}
+    assert main(["fit", str(path), "--delays", "3"]) == 2
+    assert "--delays must be LOW:HIGH (integer frames), got '3'" in capsys.readouterr().err
