@@ -458,13 +458,17 @@ class History:
     clamp : bool, default False
         False (recorded data): a row whose delayed time is outside the history has no delayed
         state (the term's feature is NaN there, and the row is not fitted). True (a simulation
-        that starts from a state held still): times before the first read the first state.
+        that starts from a state held still): times before ``first`` read the state at ``first``.
+    first : int, default 0
+        With ``clamp``: the earliest time with a whole state.
     last : int, optional
         The latest time that exists yet (a running simulation: the current one); reading later
         raises. Default: none (recorded data; times past the arrays have no state).
     """
 
-    __slots__ = ("positions", "previous_velocity", "herder", "moving", "track", "time", "clamp", "last")
+    __slots__ = (
+        "positions", "previous_velocity", "herder", "moving", "track", "time", "clamp", "last", "first"
+    )
 
     def __init__(
         self,
@@ -477,6 +481,7 @@ class History:
         time: np.ndarray,
         clamp: bool = False,
         last: int | None = None,
+        first: int = 0,
     ) -> None:
         positions = np.asarray(positions, dtype=float)
         if positions.ndim != 4 or positions.shape[-1] != 2:
@@ -510,6 +515,7 @@ class History:
         self.time = time
         self.clamp = bool(clamp)
         self.last = None if last is None else int(last)
+        self.first = int(first)
 
     @property
     def n_times(self) -> int:
@@ -526,7 +532,7 @@ class History:
                 "future; negative delays are for recorded data)"
             )
         if self.clamp:
-            wanted = np.maximum(wanted, 0)
+            wanted = np.maximum(wanted, self.first)
         valid = (wanted >= 0) & (wanted < self.n_times)
         at = np.clip(wanted, 0, self.n_times - 1)
         positions = self.positions[self.track, at]

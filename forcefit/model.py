@@ -26,6 +26,7 @@ from sklearn.exceptions import NotFittedError
 
 from forcefit._typing import FloatArray
 from forcefit.data import Trajectories, TrajectorySet
+from forcefit.geometry import History
 from forcefit.library import (
     DesignMatrix,
     ForceLibrary,
@@ -672,7 +673,8 @@ class ForceModel(BaseEstimator):
         X : trajectories
         mode : {"together", "one"}
             ``"together"``: all followers are simulated at once and see each other's simulated
-            positions. ``"one"``: each follower is rolled on its own while the others are
+            positions (terms with a reaction delay read the simulated states that many frames
+            back; before frame 1, the state of frame 1). ``"one"``: each follower is rolled on its own while the others are
             replayed from the data (isolates an individual's model from the others' errors).
 
         Returns
@@ -741,16 +743,28 @@ class ForceModel(BaseEstimator):
         sim_pos = pos  # rolled followers are overwritten from frame 2 on
         sim_vel = vel.copy()
         roll3 = rolled[:, :, None]
+        delayed = any(self.library_.delays.values())
+        if delayed:  # the simulated states a delayed term reads, kept as they are made
+            seen_previous = np.full_like(sim_vel, np.nan)
+            seen_moving = np.zeros(sim_vel.shape[:3], dtype=bool)
         for t in range(1, t_max - 1):
             current = sim_pos[:, t]
             previous = sim_vel[:, t - 1]
             with np.errstate(invalid="ignore"):
                 moving_before = np.linalg.norm(previous, axis=-1) >= threshold[:, None]
+            history = None
+            if delayed:
+                seen_previous[:, t], seen_moving[:, t] = previous, moving_before
+                history = History(
+                    sim_pos, seen_previous, herder, seen_moving, track=np.arange(n_rows),
+                    time=np.full(n_rows, t), clamp=True, last=t, first=1,
+                )
             scene = Scene(
                 current,
                 previous,
                 herder=None if herder is None else herder[:, t],
                 moving=moving_before,
+                history=history,
             )
             features = self.library_.compute(scene)
             speed = np.linalg.norm(observed_vel[:, t], axis=-1)

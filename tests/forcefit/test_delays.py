@@ -206,3 +206,23 @@ def test_cli_fit_reports_estimated_delays(tmp_path, capsys):
     assert set(table.loc[table["term"] == "inertia", "delay"]) == {0}
     assert main(["fit", str(path), "--delays", "3"]) == 2
     assert "--delays must be LOW:HIGH (integer frames), got '3'" in capsys.readouterr().err
+
+
+def test_simulate_rolls_delayed_terms_on_the_simulated_history():
+    from forcefit.model import ForceModel
+
+    true = {"herder_repulsion": 3}
+    data, _ = synthetic.harem(n_instances=2, durations=[3.0, 3.0], seed=4, delays=true)
+    plain = ForceModel(harem(width=1.0), grouping="shared").fit(data)
+    delayed = ForceModel(with_delays(harem(width=1.0), true), grouping="shared").fit(data)
+    for rollout in delayed.simulate(data):
+        assert np.isfinite(rollout.simulated[:, rollout.rolled]).all()
+    # the delayed model follows data made with that delay more closely than the undelayed one
+    def error(model):
+        return np.mean([np.nanmean(np.linalg.norm(r.simulated - r.observed, axis=-1)) for r in model.simulate(data)])
+
+    assert error(delayed) < error(plain)
+    # a simulation cannot read its future
+    ahead = ForceModel(with_delays(harem(width=1.0), {"herder_repulsion": -1}), grouping="shared").fit(data)
+    with pytest.raises(ValueError, match="cannot read its future"):
+        ahead.simulate(data)
