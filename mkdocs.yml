@@ -58,6 +58,7 @@ nav:
       - herder: studies/herder.md
       - nonlinear: studies/nonlinear.md
       - fish: studies/fish.md
+      - kernels: studies/kernels.md
       - bc_learning_curve: studies/bc_learning_curve.md
       - bc_generalisation: studies/bc_generalisation.md
       - bc_curriculum: studies/bc_curriculum.md

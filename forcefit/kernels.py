@@ -655,7 +655,7 @@ class KernelRegression(RegressorMixin, BaseEstimator):
                 last = int(np.flatnonzero(used)[-1])
                 if last < kernel.n_basis - 1:
                     k = np.asarray(kernel.knots)
-                    reach = k[min(last + 2, len(k) - 1)] if kernel.basis != "step" else k[last + 1]
+                    reach = k[min(last + 1, len(k) - 1)]
                     raise ValueError(
                         f"the maximum range of kernel {kernel.name!r} ({bearing}) is "
                         f"{kernel.max_range:g}, but no pair reaches its basis functions beyond "
@@ -822,7 +822,7 @@ class KernelRegression(RegressorMixin, BaseEstimator):
             jac=True,
             method="L-BFGS-B",
             bounds=bounds,
-            options={"maxiter": 5000, "gtol": 1e-9, "ftol": 1e-13},
+            options={"maxiter": 5000, "gtol": 1e-7, "ftol": 1e-10},
         )
         if not np.isfinite(result.x).all() or (
             not result.success and "ABNORMAL" not in str(result.message)
@@ -1044,6 +1044,32 @@ class KernelFit:
                     )
                 )
         return pd.concat(rows, ignore_index=True)
+
+    def functions(self) -> dict[str, Any]:
+        """The fitted kernels as functions of distance, by kernel name (kernels without bearing)."""
+        out = {}
+        for kernel in self.kernels:
+            if kernel.bearing:
+                continue
+            coef = self.regressor.kernel_coef_[(kernel.name, "all")]
+            out[kernel.name] = lambda d, k=kernel, c=coef: float(k.evaluate(c, [d])[0])
+        return out
+
+    def error(self, truth: Mapping[str, Any], n_points: int = 400) -> float:
+        """Root-mean-square difference between the fitted kernels and true ones, over distance.
+
+        ``truth`` maps each kernel's name to a function of distance (every kernel and bearing
+        counts, on ``n_points`` distances each from its first knot to its maximum range).
+        """
+        table = self.table(n_points)
+        missing = sorted(set(table["kernel"]) - set(truth))
+        if missing:
+            raise ValueError(f"truth lacks the kernel(s) {missing}")
+        true = np.array(
+            [truth[k](d) for k, d in zip(table["kernel"], table["distance"], strict=True)],
+            dtype=float,
+        )
+        return float(np.sqrt(np.mean((table["value"].to_numpy() - true) ** 2)))
 
     def zones(self, tolerance: float = 0.1, n_points: int = 400, band: bool = True) -> pd.DataFrame:
         """Each kernel's :func:`kernel_zones`: where it changes sign and where it vanishes.

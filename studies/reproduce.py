@@ -78,6 +78,7 @@ STUDIES: dict[str, Study] = {
     "nonlinear": Study("studies.nonlinear:reproduce", "beyond: zone radii fitted, trajectory matching"),
     "fish": Study("studies.fish:reproduce", "beyond: a new species (zebrafish)"),
     "herder": Study("studies.herder:reproduce", "§5.2: the herder's own rules fitted (dog, stallion)"),
+    "kernels": Study("studies.kernels:reproduce", "beyond: interaction kernels without assumed zones"),
     "bc_learning_curve": Study("studies.bc_learning_curve:reproduce", "§3.3: Figs. 3.2-3.3"),
     "bc_generalisation": Study("studies.bc_generalisation:reproduce", "§3.4: Figs. 3.4-3.6"),
     "bc_curriculum": Study("studies.bc_curriculum:reproduce", "beyond: chapter 3's own setup, curriculum learning"),
