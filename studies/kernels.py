@@ -233,8 +233,13 @@ def _zones(fit: Any, truth: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _slope(counts: list[int], errors: list[float]) -> float:
-    return float(np.polyfit(np.log(counts), np.log(errors), 1)[0])
+def _slope(counts: list[int], errors: list[float]) -> float | None:
+    """The slope of log error against log count, over the positive errors (None below two)."""
+    points = [(c, e) for c, e in zip(counts, errors, strict=True) if e > 0]
+    if len(points) < 2:
+        return None
+    c, e = np.array(points, dtype=float).T
+    return float(np.polyfit(np.log(c), np.log(e), 1)[0])
 
 
 def run_harem(config: KernelsConfig) -> dict[str, Any]:
@@ -380,12 +385,17 @@ def kernels_figure(part: dict[str, Any], title: str) -> Figure:
     return figure
 
 
-def convergence_figure(table: pd.DataFrame, slopes: dict[str, float]) -> Figure:
+def convergence_figure(table: pd.DataFrame, slopes: dict[str, float | None]) -> Figure:
     """The kernels' error against the amount of data, log-log, with the fitted slopes."""
     figure = Figure(figsize=(5, 3.6))
     axis = figure.subplots()
-    for name, part in table.groupby("data", sort=False):
-        axis.loglog(part["instances"], part["error"], "o-", label=f"{name} (slope {slopes[name]:.2f})")
+    for (name, part), colour in zip(table.groupby("data", sort=False), ("tab:blue", "tab:red"), strict=False):
+        slope = slopes[name]
+        label = f"{name} against the truth" + ("" if slope is None else f" (slope {slope:.2f})")
+        axis.loglog(part["instances"], part["error"], "o-", color=colour, label=label)
+        limit = part[part["error_vs_all"] > 0]
+        axis.loglog(limit["instances"], limit["error_vs_all"], "s--", color=colour, alpha=0.7,
+                    label=f"{name} against its all-data fit")
     axis.set_xlabel("training instances (harem) / episodes (sheep)")
     axis.set_ylabel("RMS kernel error against the truth")
     axis.legend(fontsize=8)
@@ -416,8 +426,9 @@ def _report(summary: dict[str, Any], figures: dict[str, str]) -> str:
             f"Held-out RMSE: kernel model {part['heldout_rmse_kernel']:.4f}, typed model with the "
             f"true radii {part['heldout_rmse_typed']:.4f} (ratio {part['rmse_ratio']:.3f}); "
             f"smoothness chosen {part['smoothness']:g}; kernel error against the truth "
-            f"{part['kernel_error']:.4f}, falling with slope {part['convergence_slope']:.2f} on "
-            "log-log axes.",
+            f"{part['kernel_error']:.4f}; its slope against the training instances on log-log axes "
+            f"{_fmt(part['convergence_slope'])} (against the all-data fit "
+            f"{_fmt(part['convergence_slope_vs_all'])}).",
         ]
         if "heldout_directional_error_kernel" in part:
             lines.append(
