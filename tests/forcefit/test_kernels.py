@@ -148,3 +148,18 @@ def test_bad_input_gets_clear_errors(mares):
         KernelRegression([near], design.feature_names, signs={"neighbours": [(0, 2, "up")]}).fit(
             design.X, design.y
         )
+
+
+def test_the_cosine_loss_keeps_its_sign_bounds_and_needs_a_heading_design(mares):
+    data, _ = mares
+    kernel = Kernel("neighbours", np.arange(0, 9.0, 1.0))
+    library = kernel_library([kernel], typed=[Inertia(), CentreAttraction()])
+    design = library.design(data, "heading")
+    signs = {"neighbours": [(0, 3, "+"), (5, 8, "-")]}
+    fit = fit_kernels(design, [kernel], smoothness=1e-3, signs=signs, loss="cosine", library=library, n_bootstrap=0)
+    assert fit.regressor.loss_ == "cosine"
+    values = fit.regressor.kernel_coef_[("neighbours", "all")]  # hats: the values at the knots
+    assert (values[:4] >= 0).all() and (values[5:] <= 0).all()
+    assert fit.typed_coef["centre_attraction"] >= 0
+    with pytest.raises(ValueError, match="loss='cosine' needs a heading design"):
+        fit_kernels(library.design(data), [kernel], smoothness=1.0, loss="cosine", library=library)
