@@ -59,6 +59,7 @@ def _coefficient_errors(table: pd.DataFrame, truth: pd.DataFrame) -> dict[str, f
     return {
         "max_relative": float(relative.max()),
         "median_relative": float(relative.median()),
+        "within_5_percent": float((relative < 0.05).mean()),
         "max_relative_term": str(nonzero.loc[relative.idxmax(), "term"]),
         "max_absolute_of_zero": float(np.abs(zero["value"]).max()) if len(zero) else 0.0,
     }
@@ -69,7 +70,7 @@ def harem_cell(spec: dict[str, Any], path: str) -> dict[str, Any]:
 
     def compute() -> dict[str, Any]:
         from forcefit import synthetic
-        from forcefit.delays import estimate_delays
+        from forcefit.delays import estimate_delays, with_delays
         from forcefit.library import harem
         from forcefit.model import ForceModel
 
@@ -83,6 +84,7 @@ def harem_cell(spec: dict[str, Any], path: str) -> dict[str, Any]:
             n_bootstrap=spec["n_bootstrap"], seed=spec["seed"],
         )
         at_zero = ForceModel(harem(width=1.0), grouping="shared").fit(data)
+        at_truth = ForceModel(with_delays(harem(width=1.0), spec["true"]), grouping="shared").fit(data)
         return {
             "estimated": fit.delays,
             "intervals": {r["term"]: [int(r["low"]), int(r["high"])] for r in fit.intervals.to_dict("records")},
@@ -92,6 +94,7 @@ def harem_cell(spec: dict[str, Any], path: str) -> dict[str, Any]:
             "sweeps": fit.sweeps,
             "coefficient_error": _coefficient_errors(fit.table(), truth.shared),
             "coefficient_error_at_zero_delays": _coefficient_errors(at_zero.coefficients_, truth.shared),
+            "coefficient_error_at_true_delays": _coefficient_errors(at_truth.coefficients_, truth.shared),
         }
 
     return cached_cell(Path(path), spec, compute)
@@ -190,7 +193,7 @@ def run(out: Path, quick: bool, n_jobs: int = 1, progress: Any = None, sizes: di
     specs = [
         {"seed": int(s), "n_instances": size["n_instances"], "duration": size.get("duration"),
          "max_delay": size["max_delay"],
-         "n_bootstrap": size["n_bootstrap"], "true": TRUE_DELAYS}
+         "n_bootstrap": size["n_bootstrap"], "true": TRUE_DELAYS, "version": 2}
         for s in size["seeds"]
     ]
     harem_args = [(spec, str(cache / f"harem_seed{spec['seed']}_{digest(spec)}.json")) for spec in specs]
@@ -220,6 +223,7 @@ def run(out: Path, quick: bool, n_jobs: int = 1, progress: Any = None, sizes: di
                 "agreement": c["agreement"],
                 "coefficient_error": c["coefficient_error"],
                 "coefficient_error_at_zero_delays": c["coefficient_error_at_zero_delays"],
+                "coefficient_error_at_true_delays": c["coefficient_error_at_true_delays"],
                 "n_rows": c["n_rows"],
             }
             for s, c in seeds.items()
@@ -227,6 +231,9 @@ def run(out: Path, quick: bool, n_jobs: int = 1, progress: Any = None, sizes: di
         "recovered_exactly": recovered,
         "every_delay_recovered_in_4_of_5": bool(all(n >= min(4, len(cells)) for n in recovered.values())),
         "max_coefficient_error": max(c["coefficient_error"]["max_relative"] for c in cells),
+        "max_coefficient_error_at_true_delays": max(
+            c["coefficient_error_at_true_delays"]["max_relative"] for c in cells
+        ),
         "dogsim": {
             "true_shift": DOGSIM_SHIFT,
             "state": dog["state"]["estimated"],
@@ -251,6 +258,9 @@ def run(out: Path, quick: bool, n_jobs: int = 1, progress: Any = None, sizes: di
          "max rel. error (estimated delays)": fmt(c["coefficient_error"]["max_relative"]),
          "term": c["coefficient_error"]["max_relative_term"],
          "median": fmt(c["coefficient_error"]["median_relative"]),
+         "within 5 %": fmt(c["coefficient_error"]["within_5_percent"], 2),
+         "max (true delays)": fmt(c["coefficient_error_at_true_delays"]["max_relative"]),
+         "within 5 % (true delays)": fmt(c["coefficient_error_at_true_delays"]["within_5_percent"], 2),
          "max rel. error (all delays 0)": fmt(c["coefficient_error_at_zero_delays"]["max_relative"]),
          "median (all delays 0)": fmt(c["coefficient_error_at_zero_delays"]["median_relative"])}
         for s, c in seeds.items()
@@ -276,7 +286,9 @@ def run(out: Path, quick: bool, n_jobs: int = 1, progress: Any = None, sizes: di
         markdown_table(delay_table),
         "",
         "The mares' coefficients fitted at the estimated delays against the truth (relative error "
-        "of every non-zero true coefficient), beside the fit that ignores the delays:",
+        "of every non-zero true coefficient, and the fraction of them within 5 %), beside the fit "
+        "at the true delays (what the estimator itself can reach on these data) and the fit that "
+        "ignores the delays:",
         "",
         markdown_table(pd.DataFrame(coef_rows)),
         "",
