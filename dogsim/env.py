@@ -67,6 +67,8 @@ from dogsim.flock import (
     initial_flock,
     noise_from_uniforms,
 )
+from dogsim.fused import resolve_engine
+from dogsim.fused import sheep_step as fused_sheep_step
 from dogsim.render import draw_state
 from dogsim.shepherd import (
     collecting_threshold,
@@ -720,11 +722,18 @@ class HerdingSimulation:
     seed : int
         Root seed of the episodes' streams.
     config : HerdingConfig, optional
+    engine : {"auto", "fused", "reference"}, default "auto"
+        How the sheep are stepped: ``"reference"`` evaluates their forces as forcefit terms
+        (:class:`dogsim.flock.StrombomFlock`), ``"fused"`` runs the compiled kernel of
+        :mod:`dogsim.fused` (the same numbers), ``"auto"`` the fused one where it applies
+        (:func:`dogsim.fused.fused_applies`).
 
     Attributes
     ----------
     state : HerdingState
         The current state (replaced, not modified, by :meth:`step`).
+    engine : str
+        ``"fused"`` or ``"reference"``, the engine in use.
     rngs : list of numpy.random.Generator
         Each episode's stream.
 
@@ -754,10 +763,12 @@ class HerdingSimulation:
         episodes: int | Sequence[int] = 1,
         seed: int = 0,
         config: HerdingConfig | None = None,
+        engine: str = "auto",
     ) -> None:
         self.config = HerdingConfig() if config is None else config
         if not isinstance(self.config, HerdingConfig):
             raise TypeError(f"config must be a HerdingConfig, got {type(self.config).__name__}")
+        self.engine = resolve_engine(engine, self.config)
         self.n_sheep = positive_int(n_sheep, "n_sheep")
         self.seed = non_negative_int(seed, "seed")
         if is_integer(episodes):
@@ -804,13 +815,65 @@ class HerdingSimulation:
     def n_episodes(self) -> int:
         return self.state.n_episodes
 
-    def _draws(self, rows: IntArray) -> np.ndarray:
-        """This step's uniform draws of the episodes ``rows``, shape (len(rows), n_sheep, 2)."""
+    @property
+    def clock(self) -> int:
+        """Steps taken so far by the episodes still running (they all started together)."""
+        return self._clock
+
+    def block_draws(self, rows: IntArray) -> tuple[np.ndarray, int]:
+        """The random block of every episode and the position of this step in it.
+
+        Draws the next block of the episodes ``rows`` (the running ones) when this step starts
+        one. Returns the blocks, shape (n_episodes, block_steps, n_sheep, 2), and ``k``: this
+        step's draws are ``blocks[e, k]``, the block lasts to ``block_steps - 1``. For a kernel
+        that runs many steps at once (:func:`dogsim.fused.run_heuristic`); it then calls
+        :meth:`advance_clock` with the steps it took.
+        """
         k = self._clock % self._block_steps
         if k == 0:
             for e in rows:
                 self._block[e] = self.rngs[e].random((self._block_steps, self.n_sheep, 2))
-        return self._block[rows, k]
+        return self._block, k
+
+    def advance_clock(self, steps: int) -> None:
+        """Count ``steps`` steps taken outside :meth:`step` (after :meth:`block_draws`)."""
+        self._clock += int(steps)
+
+    def replace_episode(self, row: int, other: HerdingSimulation) -> None:
+        """Put the one episode of ``other`` (its state and its random stream) at row ``row``.
+
+        For batches whose episodes start at their own times (:class:`dogsim.vector.HerdingVectorEnv`
+        restarts each finished episode on its own): from then on the batch draws its random
+        numbers step by step, which gives every episode the numbers it draws alone.
+        """
+        if other.n_episodes != 1 or other.n_sheep != self.n_sheep or other.config != self.config:
+            raise ValueError("replace_episode needs a one-episode simulation of the same task")
+        if self._block_steps != 1:
+            self._block_steps = 1
+            self._block = np.empty((self.n_episodes, 1, self.n_sheep, 2))
+        self.rngs[row] = other.rngs[0]
+        state, new = self.state, other.state
+        changed = {}
+        for f in dataclasses.fields(state):
+            value = getattr(state, f.name)
+            if isinstance(value, np.ndarray):
+                value = value.copy()
+                value[row] = getattr(new, f.name)[0]
+                changed[f.name] = value
+        self.state = dataclasses.replace(state, **changed)
+
+    def _draws(self, rows: IntArray) -> np.ndarray:
+        """This step's uniform draws of the episodes ``rows``, shape (len(rows), n_sheep, 2)."""
+        block, k = self.block_draws(rows)
+        return block[rows, k]
+
+    def _sheep_step(
+        self, sheep: FlockArray, headings: FlockArray, dog: EpisodeVectors, uniforms: np.ndarray
+    ) -> tuple[FlockArray, FlockArray]:
+        if self.engine == "fused":
+            return fused_sheep_step(sheep, headings, dog, uniforms, self.config.flock)
+        noise, graze = noise_from_uniforms(uniforms, self.config.flock.p)
+        return self.flock._step(sheep, headings, dog, noise, graze)
 
     def step(self, displacement: EpisodeVectors) -> HerdingState:
         """Move each running episode's dogs by ``displacement``, then its sheep; returns the new state.
@@ -840,7 +903,7 @@ class HerdingSimulation:
             shown = displacement[bad, 0] if k == 1 else displacement[bad]
             raise ValueError(f"displacement must be finite, got {shown} for episode row {bad}")
 
-        noise, graze = noise_from_uniforms(self._draws(rows), self.config.flock.p)
+        uniforms = self._draws(rows)
         # the sheep see one dog as an (n, 2) array: the same arithmetic as the single-dog step
         sheep_see = (lambda d: d[:, 0]) if k == 1 else (lambda d: d)
         length = np.einsum("bdk,bdk->bd", move, move)
@@ -848,15 +911,15 @@ class HerdingSimulation:
         if everyone:
             dogs = state.dogs + move
             dog_headings = turned
-            sheep, headings = self.flock._step(state.sheep, state.headings, sheep_see(dogs), noise, graze)
+            sheep, headings = self._sheep_step(state.sheep, state.headings, sheep_see(dogs), uniforms)
         else:
             dogs = state.dogs.copy()
             dogs[rows] += move
             dog_headings = state.dog_headings.copy()
             dog_headings[rows] = turned
             sheep, headings = state.sheep.copy(), state.headings.copy()
-            sheep[rows], headings[rows] = self.flock._step(
-                state.sheep[rows], state.headings[rows], sheep_see(dogs[rows]), noise, graze
+            sheep[rows], headings[rows] = self._sheep_step(
+                state.sheep[rows], state.headings[rows], sheep_see(dogs[rows]), uniforms
             )
         self._clock += 1
         steps = state.steps + running
@@ -1107,7 +1170,7 @@ class HerdingEnv(gymnasium.Env):
 
 def _register() -> None:
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="dogsim.env:HerdingEnv")
+        gymnasium.register(id=ENV_ID, entry_point="dogsim.env:HerdingEnv", vector_entry_point="dogsim.vector:HerdingVectorEnv")
 
 
 _register()

@@ -50,6 +50,7 @@ from dogsim.env import (
     observe,
     snap_to_action,
 )
+from dogsim.fused import heuristic_applies, run_heuristic
 from dogsim.shepherd import ClusterDog, CooperativeDogs, DogCommand, HeuristicDog
 from forcefit.neighbours import unit_vectors
 from forcefit.validation import non_negative_int, positive_int
@@ -278,6 +279,7 @@ def run(
     labeller: Any = None,
     observers: Mapping[str, Callable[[HerdingState], np.ndarray]] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    engine: str = "auto",
 ) -> RunResult:
     """Run a batch of episodes to the end under one dog.
 
@@ -306,6 +308,11 @@ def run(
         default ``{"observation": dogsim.env.observe}``.
     progress : callable, optional
         Called after every step as ``progress(steps_done, n_running)``.
+    engine : {"auto", "fused", "reference"}, default "auto"
+        The sheep's step (:class:`dogsim.env.HerdingSimulation`): the compiled kernel of
+        :mod:`dogsim.fused` or the forcefit terms, the same numbers. With the fused engine a
+        :class:`~dogsim.shepherd.HeuristicDog` whose run is not recorded or labelled runs
+        inside the kernel too, whole blocks of steps at a time (:func:`dogsim.fused.run_heuristic`).
 
     Returns
     -------
@@ -319,9 +326,24 @@ def run(
     n_sheep = positive_int(n_sheep, "n_sheep")
     seed = non_negative_int(seed, "seed")
     ids: int | Sequence[int] = positive_int(n_episodes, "n_episodes") if episodes is None else episodes
-    simulation = HerdingSimulation(n_sheep, ids, seed, config)
+    simulation = HerdingSimulation(n_sheep, ids, seed, config, engine=engine)
     label_with = None if labeller is None else as_controller(labeller)
     encoders = dict(observers) if observers is not None else {"observation": observe}
+    if (
+        simulation.engine == "fused" and type(controller) is HeuristicDog and not record and label_with is None
+        and heuristic_applies(config) is None
+    ):
+        state = run_heuristic(simulation, controller, progress)
+        return RunResult(
+            success=state.success.copy(),
+            steps=state.steps.copy(),
+            episode_ids=state.episode_ids.copy(),
+            final_state=state,
+            n_sheep=n_sheep,
+            seed=seed,
+            config=config,
+            seconds=time.perf_counter() - started,
+        )
 
     frames: list[tuple[FlockArray, EpisodeVectors, EpisodeVectors, BoolArray]] = []
     samples: list[tuple[IntArray, IntArray, EpisodeVectors, BoolArray, dict[str, np.ndarray]]] = []

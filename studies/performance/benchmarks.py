@@ -7,7 +7,8 @@ With ``--json`` the output is one JSON object (``{"sim": {...}}`` for ``all``), 
 table.
 
 ``sim`` (:func:`bench_sim`): the Strömbom simulator as users run it: :func:`dogsim.runner.run`
-under the heuristic dog, ``--episodes`` episodes batched, the first ``--steps`` steps of each
+under the heuristic dog, with the fused engine (:mod:`dogsim.fused`) and, alternating with it
+run by run, the reference step (``speedup_vs_reference``), ``--episodes`` episodes batched, the first ``--steps`` steps of each
 episode from its seeded start (episodes that reach the goal earlier stop, and only the
 sheep-steps actually simulated are counted). For every flock size N the median of ``--runs``
 runs (seeds 0, 1, ...) of sheep-steps per second (wall clock) is reported, with the rate per
@@ -118,7 +119,7 @@ encodings_check = sequence_of(Check("an encoding name", _is_encoding), empty=Tru
 class SimSettings:
     """Settings of ``python -m studies.performance sim`` (:func:`bench_sim`)."""
 
-    sizes: tuple[int, ...] = setting((25, 100, 400, 1000), metavar="N", check=positive_ints, help="flock sizes N")
+    sizes: tuple[int, ...] = setting((25, 100, 400, 1000, 2000), metavar="N", check=positive_ints, help="flock sizes N")
     episodes: int = setting(125, check=positive_int, help="episodes batched")
     steps: int = setting(100, check=positive_int, help="steps per episode")
     runs: int = setting(3, check=positive_int, help="runs per flock size; the median is reported")
@@ -203,63 +204,87 @@ def bench_sim(
     runs: int = SimSettings.runs,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Sheep-steps per second of the batched simulator under the heuristic dog.
+    """Sheep-steps per second of the batched simulator under the heuristic dog, fused and reference.
+
+    Every run (seed r) is made twice in a row, with the fused engine (:mod:`dogsim.fused`, what
+    :func:`dogsim.runner.run` uses by default) and with the reference step (the forcefit terms,
+    ``engine="reference"``), so that the ratio of the two is measured under the same load even
+    on a shared machine; the two must take the same steps (``same_steps``).
 
     Returns
     -------
     dict
-        ``sheep_steps_per_s`` (median per N, keys are str(N)), ``seconds_per_step`` (median
-        wall time of one batched step), ``exponent`` (log-log slope of seconds_per_step vs N),
-        ``pairs_per_sheep``, the raw ``timings`` and the settings.
+        ``sheep_steps_per_s`` (fused, median per N, keys are str(N)), ``reference_sheep_steps_per_s``,
+        ``speedup_vs_reference`` (median over the runs of fused rate / reference rate of the same
+        seed), ``seconds_per_step`` (median wall time of one batched step, fused), ``exponent``
+        (log-log slope of seconds_per_step vs N), ``pairs_per_sheep``, ``fused_threads`` and ``cores``,
+        the raw ``timings`` and the settings.
     """
+    from dogsim.fused import available_cores, get_threads
     from dogsim.runner import run
     from dogsim.shepherd import HeuristicDog
     from forcefit.neighbours import HAVE_NUMBA, find_pairs
 
     check_settings(SimSettings(tuple(sizes), episodes, steps, runs))
-    run(HeuristicDog(), 10, 2, seed=0, max_steps=3)  # compile / load the kernels first
+    for engine in ("fused", "reference"):  # compile / load the kernels first
+        run(HeuristicDog(), 10, 2, seed=0, max_steps=3, engine=engine)
     rates: dict[str, float] = {}
+    reference_rates: dict[str, float] = {}
+    speedups: dict[str, float] = {}
     cpu_rates: dict[str, float] = {}
     per_step: dict[str, float] = {}
     cpu_per_step: dict[str, float] = {}
     pairs: dict[str, float] = {}
+    same: dict[str, bool] = {}
     timings: dict[str, list[dict[str, float]]] = {}
     for n in sizes:
         records = []
         density = []
         for r in range(runs):
-            wall, cpu = time.perf_counter(), time.process_time()
-            result = run(HeuristicDog(), n, episodes, seed=r, max_steps=steps)
-            wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-            sheep_steps = int(result.steps.sum()) * n
-            batched_steps = int(result.steps.max())
-            records.append(
-                {
-                    "seed": r,
-                    "seconds": wall,
-                    "cpu_seconds": cpu,
-                    "sheep_steps": sheep_steps,
-                    "batched_steps": batched_steps,
-                    "sheep_steps_per_s": sheep_steps / wall,
-                    "sheep_steps_per_cpu_s": sheep_steps / cpu if cpu > 0 else math.nan,
-                }
-            )
-            final = result.final_state.sheep
-            density.append(len(find_pairs(final, result.config.flock.r_a)) / final.shape[0] / n)
-        timings[str(n)] = records
-        rates[str(n)] = float(np.median([x["sheep_steps_per_s"] for x in records]))
-        cpu_rates[str(n)] = float(np.median([x["sheep_steps_per_cpu_s"] for x in records]))
-        per_step[str(n)] = float(np.median([x["seconds"] / x["batched_steps"] for x in records]))
-        cpu_per_step[str(n)] = float(np.median([x["cpu_seconds"] / x["batched_steps"] for x in records]))
-        pairs[str(n)] = float(np.mean(density))
+            record: dict[str, Any] = {"seed": r}
+            results = {}
+            for engine in ("fused", "reference"):
+                wall, cpu = time.perf_counter(), time.process_time()
+                result = run(HeuristicDog(), n, episodes, seed=r, max_steps=steps, engine=engine)
+                wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+                results[engine] = result
+                sheep_steps = int(result.steps.sum()) * n
+                prefix = "" if engine == "fused" else "reference_"
+                record.update({
+                    f"{prefix}seconds": wall,
+                    f"{prefix}cpu_seconds": cpu,
+                    f"{prefix}sheep_steps_per_s": sheep_steps / wall,
+                    f"{prefix}sheep_steps_per_cpu_s": sheep_steps / cpu if cpu > 0 else math.nan,
+                })
+                record["sheep_steps"] = sheep_steps
+                record["batched_steps"] = int(result.steps.max())
+            record["speedup_vs_reference"] = record["sheep_steps_per_s"] / record["reference_sheep_steps_per_s"]
+            record["same_steps"] = bool(np.array_equal(results["fused"].steps, results["reference"].steps))
+            records.append(record)
+            final = results["fused"].final_state.sheep
+            density.append(len(find_pairs(final, results["fused"].config.flock.r_a)) / final.shape[0] / n)
+        key = str(n)
+        timings[key] = records
+        rates[key] = float(np.median([x["sheep_steps_per_s"] for x in records]))
+        reference_rates[key] = float(np.median([x["reference_sheep_steps_per_s"] for x in records]))
+        speedups[key] = float(np.median([x["speedup_vs_reference"] for x in records]))
+        cpu_rates[key] = float(np.median([x["sheep_steps_per_cpu_s"] for x in records]))
+        per_step[key] = float(np.median([x["seconds"] / x["batched_steps"] for x in records]))
+        cpu_per_step[key] = float(np.median([x["cpu_seconds"] / x["batched_steps"] for x in records]))
+        pairs[key] = float(np.mean(density))
+        same[key] = all(x["same_steps"] for x in records)
         if progress:
             print(
-                f"[sim] N={n}: {rates[str(n)]:,.0f} sheep-steps/s, {per_step[str(n)] * 1e3:.2f} ms per step",
+                f"[sim] N={n}: {rates[key]:,.0f} sheep-steps/s fused, {reference_rates[key]:,.0f} reference, "
+                f"speedup {speedups[key]:.2f}, {per_step[key] * 1e3:.2f} ms per step",
                 file=sys.stderr,
                 flush=True,
             )
     return {
         "sheep_steps_per_s": rates,
+        "reference_sheep_steps_per_s": reference_rates,
+        "speedup_vs_reference": speedups,
+        "same_steps": same,
         "sheep_steps_per_cpu_s": cpu_rates,
         "seconds_per_step": per_step,
         "exponent": loglog_slope(sizes, [per_step[str(n)] for n in sizes]),
@@ -270,6 +295,9 @@ def bench_sim(
         "episodes": episodes,
         "steps": steps,
         "runs": runs,
+        "fused_threads": get_threads(),
+        "cores": available_cores(),
+        "engine": "fused (dogsim.fused, numba) against the reference step (forcefit terms)",
         "neighbour_search": "compiled cell list (numba)" if HAVE_NUMBA else "scipy cKDTree / dense",
         "timings": timings,
     }
@@ -278,19 +306,24 @@ def bench_sim(
 def _table_sim(result: dict[str, Any]) -> str:
     lines = [
         f"Strömbom simulator under the heuristic dog: {result['episodes']} episodes batched, "
-        f"first {result['steps']} steps, median of {result['runs']} runs ({result['neighbour_search']})",
+        f"first {result['steps']} steps, median of {result['runs']} runs, fused engine on "
+        f"{result.get('fused_threads', 1)} threads ({result.get('cores', 1)} cores) against the reference step",
         "",
-        f"{'N':>6} {'sheep-steps/s':>15} {'per CPU s':>12} {'ms per step':>12} {'pairs/sheep':>12}",
+        f"{'N':>6} {'sheep-steps/s':>15} {'reference':>12} {'speedup':>8} {'per CPU s':>12} {'ms per step':>12} "
+        f"{'pairs/sheep':>12}",
     ]
     for n, rate in result["sheep_steps_per_s"].items():
         lines.append(
-            f"{n:>6} {rate:>15,.0f} {result['sheep_steps_per_cpu_s'][n]:>12,.0f} "
+            f"{n:>6} {rate:>15,.0f} {result['reference_sheep_steps_per_s'][n]:>12,.0f} "
+            f"{result['speedup_vs_reference'][n]:>8.2f} {result['sheep_steps_per_cpu_s'][n]:>12,.0f} "
             f"{result['seconds_per_step'][n] * 1e3:>12.2f} {result['pairs_per_sheep'][n]:>12.2f}"
         )
     lines += [
         "",
         f"cost per step grows as N^{result['exponent']:.2f} (CPU time: N^{result['exponent_cpu']:.2f}; "
         f"N log N over these sizes: N^{result['exponent_of_n_log_n']:.2f})",
+        "fused and reference took the same steps: "
+        + ("yes" if all(result["same_steps"].values()) else f"NO {result['same_steps']}"),
     ]
     return "\n".join(lines)
 

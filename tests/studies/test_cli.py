@@ -271,7 +271,7 @@ COMMANDS = {
     "performance": {
         "sim": (["--sizes N [N ...]", "--episodes EPISODES", "--steps STEPS", "--runs RUNS", "--json",
                  "--blas-threads BLAS_THREADS"], [],
-                dict(sizes=(25, 100, 400, 1000), episodes=125, steps=100, runs=3, as_json=False, blas_threads=1),
+                dict(sizes=(25, 100, 400, 1000, 2000), episodes=125, steps=100, runs=3, as_json=False, blas_threads=1),
                 ("--sizes 4 8 --episodes 2 --steps 3 --runs 1 --json --blas-threads 0",
                  dict(sizes=(4, 8), episodes=2, steps=3, runs=1, as_json=True, blas_threads=0))),
         "fit": (["--runs RUNS", "--tv-frames TV_FRAMES", "--no-time-varying", "--json", "--blas-threads BLAS_THREADS"],

@@ -1,0 +1,85 @@
+"""The fused step (dogsim.fused) against the reference step (forcefit terms), on the same draws."""
+
+import numpy as np
+import pytest
+
+from dogsim import fused
+from dogsim.env import HerdingConfig, HerdingSimulation
+from dogsim.flock import FlockParams, StrombomFlock, noise_from_uniforms
+from dogsim.runner import run
+from dogsim.shepherd import HeuristicDog
+
+pytestmark = pytest.mark.skipif(not fused.HAVE_NUMBA, reason="the fused step needs numba")
+
+
+def _reference_step(positions, headings, dog, uniforms, params):
+    noise, graze = noise_from_uniforms(uniforms, params.p)
+    return StrombomFlock(params).step(positions, headings, dog, noise, graze)
+
+
+@pytest.mark.parametrize("n_sheep", [1, 2, 30])
+def test_sheep_step_equals_the_reference_on_the_same_draws(n_sheep):
+    rng = np.random.default_rng(n_sheep)
+    # a spread flock, a packed flock (many pairs within r_a) and a far straggler
+    positions = rng.uniform(75.0, 150.0, (5, n_sheep, 2))
+    positions[1] = 100.0 + rng.uniform(0.0, 3.0, (n_sheep, 2))
+    positions[2, 0] = (5000.0, -3000.0)
+    angle = rng.uniform(0.0, 2.0 * np.pi, (5, n_sheep))
+    headings = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    dog = np.array([[90.0, 90.0], [101.0, 101.0], [300.0, 300.0], [120.0, 80.0], [0.0, 0.0]])
+    params = FlockParams(p=0.3)
+    for _ in range(3):
+        uniforms = rng.random(positions.shape)
+        expected = _reference_step(positions, headings, dog, uniforms, params)
+        got = fused.sheep_step(positions, headings, dog, uniforms, params)
+        np.testing.assert_allclose(got[0], expected[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got[1], expected[1], rtol=0, atol=1e-12)
+        positions, headings = expected
+
+
+def test_a_run_under_the_heuristic_equals_the_reference():
+    config = HerdingConfig(max_steps=150)
+    a = run(HeuristicDog(), 12, 6, seed=3, config=config, engine="reference")
+    b = run(HeuristicDog(), 12, 6, seed=3, config=config, engine="fused")
+    np.testing.assert_array_equal(a.steps, b.steps)
+    np.testing.assert_array_equal(a.success, b.success)
+    for name in ("sheep", "headings", "dogs", "dog_headings"):
+        np.testing.assert_allclose(getattr(b.final_state, name), getattr(a.final_state, name), rtol=0, atol=1e-12)
+
+
+def test_the_simulation_steps_equal_the_reference_under_any_displacements():
+    rng = np.random.default_rng(0)
+    sims = {e: HerdingSimulation(9, 4, seed=1, config=HerdingConfig(max_steps=40), engine=e) for e in ("reference", "fused")}
+    assert {e: s.engine for e, s in sims.items()} == {"reference": "reference", "fused": "fused"}
+    for _ in range(40):
+        move = rng.normal(size=(4, 2))
+        states = {e: s.step(move) for e, s in sims.items()}
+        np.testing.assert_allclose(states["fused"].sheep, states["reference"].sheep, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(states["fused"].done, states["reference"].done)
+
+
+def test_the_threads_do_not_change_the_numbers():
+    before = fused.get_threads()
+    try:
+        fused.set_threads(1)
+        one = run(HeuristicDog(), 30, 8, seed=5, max_steps=80, engine="fused")
+        fused.set_threads(2)
+        two = run(HeuristicDog(), 30, 8, seed=5, max_steps=80, engine="fused")
+    finally:
+        fused.set_threads(before)
+    np.testing.assert_array_equal(one.final_state.sheep, two.final_state.sheep)
+    with pytest.raises(ValueError, match="n must be a positive integer, got 0"):
+        fused.set_threads(0)
+
+
+def test_auto_falls_back_to_the_reference_where_the_kernel_does_not_apply():
+    assert HerdingSimulation(5, 1, engine="auto").engine == "fused"
+    assert HerdingSimulation(5, 1, config=HerdingConfig(n_dogs=2)).engine == "reference"
+    assert HerdingSimulation(5, 1, config=HerdingConfig(flock=FlockParams(fence=300.0))).engine == "reference"
+    assert HerdingSimulation(5, 1, config=HerdingConfig(flock=FlockParams(n_neighbours=3))).engine == "reference"
+    with pytest.raises(ValueError, match="engine='fused' cannot run this task: the fused step has one dog, the task has n_dogs=2"):
+        HerdingSimulation(5, 1, config=HerdingConfig(n_dogs=2), engine="fused")
+    with pytest.raises(ValueError, match="engine must be one of"):
+        HerdingSimulation(5, 1, engine="fast")
+    assert fused.heuristic_applies(HerdingConfig(vision_radius=20.0)) == "the fused heuristic dog sees every sheep"
+    assert fused.heuristic_applies(HerdingConfig()) is None
