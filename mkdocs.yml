@@ -91,7 +91,9 @@ nav:
           - api/dogsim/index.md
           - dogsim.flock: api/dogsim/flock.md
           - dogsim.shepherd: api/dogsim/shepherd.md
+          - dogsim.fused: api/dogsim/fused.md
           - dogsim.env: api/dogsim/env.md
+          - dogsim.vector: api/dogsim/vector.md
           - dogsim.runner: api/dogsim/runner.md
           - dogsim.evaluate: api/dogsim/evaluate.md
           - dogsim.render: api/dogsim/render.md

@@ -4,10 +4,12 @@ behavioural cloning of the dog.
 =========================  ==============================================================
 :mod:`dogsim.flock`        the Strömbom sheep (:class:`FlockParams`, :class:`StrombomFlock`)
 :mod:`dogsim.shepherd`     the heuristic dog (:class:`HeuristicDog`, :class:`DogCommand`)
+:mod:`dogsim.fused`        the sheep step and the heuristic dog compiled as one numba kernel
 :mod:`dogsim.env`          task, batched state and simulator, observations, the gymnasium env
+:mod:`dogsim.vector`       the native batched gymnasium ``VectorEnv`` (:class:`HerdingVectorEnv`)
 :mod:`dogsim.runner`       many episodes at once under a controller or a policy (:func:`run`)
 :mod:`dogsim.evaluate`     success rates with Wilson intervals, steps to goal
-:mod:`dogsim.render`       pictures: a frame as an RGB array, a recorded episode as a plot
+:mod:`dogsim.render`       pictures: a frame as an RGB array, a recorded episode as a plot or GIF
 :mod:`dogsim.demos`        expert demonstrations (:func:`collect_demonstrations`), DAgger labels
 :mod:`dogsim.encodings`    what a learned dog observes: the thesis's ten values, or relative
 :mod:`dogsim.bc`           the cloned dog (:class:`BCPolicy`, scikit-learn) and :func:`dagger`
@@ -25,8 +27,8 @@ success rate  1.000  (95% Wilson interval 0.676-1.000; 8/8)
 median steps to goal  397  (successful episodes)
 time  ... s
 
-The modules import one way only, each from those before it: ``flock -> shepherd -> fitted, render
--> env -> runner -> evaluate, encodings, datasets -> demos -> bc -> policies -> cli``. The sheep
+The modules import one way only, each from those before it: ``flock -> shepherd -> fitted, render,
+fused -> env -> vector, runner -> evaluate, encodings, datasets -> demos -> bc -> policies -> cli``. The sheep
 and the dog's rules take arrays, drawing takes arrays, and policy loading sits above the cloned
 dog, so that no module needs one that is built on it.
 
@@ -60,6 +62,7 @@ from dogsim.runner import (
     run,
 )
 from dogsim.shepherd import DogCommand, HeuristicDog
+from dogsim.vector import HerdingVectorEnv
 
 __version__ = "0.1.0"
 
@@ -74,6 +77,7 @@ __all__ = [
     "FlockParams",
     "HerdingConfig",
     "HerdingEnv",
+    "HerdingVectorEnv",
     "HerdingSimulation",
     "HerdingState",
     "HeuristicDog",
