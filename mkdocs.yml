@@ -94,6 +94,7 @@ nav:
           - dogsim.fused: api/dogsim/fused.md
           - dogsim.env: api/dogsim/env.md
           - dogsim.vector: api/dogsim/vector.md
+          - dogsim.parallel: api/dogsim/parallel.md
           - dogsim.runner: api/dogsim/runner.md
           - dogsim.evaluate: api/dogsim/evaluate.md
           - dogsim.render: api/dogsim/render.md

@@ -7,6 +7,7 @@ behavioural cloning of the dog.
 :mod:`dogsim.fused`        the sheep step and the heuristic dog compiled as one numba kernel
 :mod:`dogsim.env`          task, batched state and simulator, observations, the gymnasium env
 :mod:`dogsim.vector`       the native batched gymnasium ``VectorEnv`` (:class:`HerdingVectorEnv`)
+:mod:`dogsim.parallel`     several dogs as a PettingZoo ``ParallelEnv`` (optional extra)
 :mod:`dogsim.runner`       many episodes at once under a controller or a policy (:func:`run`)
 :mod:`dogsim.evaluate`     success rates with Wilson intervals, steps to goal
 :mod:`dogsim.render`       pictures: a frame as an RGB array, a recorded episode as a plot or GIF
