@@ -271,9 +271,7 @@ def run(out: Path, quick: bool, n_jobs: int = 1, progress: Any = None, sizes: di
         for p in ("state", "response")
     ]
     n = len(cells)
-    markdown = "\n".join([
-        "## Reaction delays",
-        "",
+    markdown = "\n".join([  # the study puts it under its heading "Reaction delays"
         f"A synthetic harem (30 fps, {size['n_instances']} instances per seed, {n} seeds) whose mares "
         "answer the stallion 5 frames late, the other mares' headings 2 frames late, their centre "
         "10 frames late and their neighbours at once; every term's delay estimated by "

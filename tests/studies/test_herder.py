@@ -4,9 +4,13 @@ import json
 
 from studies import herder as herder_study
 from studies.herder import HerderConfig
+from studies.herder import delays as delays_section
+from tests.studies.test_herder_delays import TINY as TINY_DELAYS
 
 
-def test_tiny_herder_study(tmp_path):
+def test_tiny_herder_study(tmp_path, monkeypatch):
+    # the delays section at the tiny sizes of its own test (its full sizes take many minutes)
+    monkeypatch.setattr(delays_section, "FULL", TINY_DELAYS)
     config = HerderConfig(
         out=tmp_path, flock_sizes=(10, 25), fit_episodes=2, eval_episodes=2, stallion_seeds=1,
         stallion_instances=2, bc_demos=1, bc_epochs=1, starts=1, max_steps=150, verbose=False,

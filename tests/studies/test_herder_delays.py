@@ -28,7 +28,7 @@ def test_delays_section_runs_and_reports(tmp_path):
     assert dog["true_shift"] == -1
     assert set(dog["state"]) == {"centre_attraction", "repulsion", "dog_repulsion"}
     assert dog["dog_shift"] == dog["state"]["dog_repulsion"] - dog["response"]["dog_repulsion"]
-    assert "## Reaction delays" in result["markdown"]
+    assert "A synthetic harem" in result["markdown"]
     assert "(delay_profiles.png)" in result["markdown"]
     assert (tmp_path / "delay_profiles.png").is_file()
     # finished cells are cached: a second run reads them
