@@ -73,13 +73,29 @@ _DTYPES = {"float32": np.float32, "float64": np.float64}
 #: Adam's step-size schedules over the epochs of a fit (``BCPolicy.lr_schedule``)
 LR_SCHEDULES = ("constant", "linear")
 
+#: the training of :class:`BCPolicy` when ``max_iter``, ``learning_rate_init`` or ``lr_schedule``
+#: is None, per encoding: the thesis encoding trains 40 epochs with Adam's step falling linearly
+#: from 2e-3 (half the epochs of its earlier 80 at a constant 1e-3; ``python -m
+#: studies.performance bc`` measures both in one run), the relative one 20 at a constant 1e-3
+DEFAULT_TRAINING: dict[str, dict[str, Any]] = {
+    "thesis": {"epochs": 40, "learning_rate_init": 2e-3, "lr_schedule": "linear"},
+    "relative": {"epochs": 20, "learning_rate_init": 1e-3, "lr_schedule": "constant"},
+}
 #: training epochs when ``max_iter`` is None, per encoding (see :class:`BCPolicy`)
-DEFAULT_EPOCHS: dict[str, int] = {"thesis": 80, "relative": 20}
+DEFAULT_EPOCHS: dict[str, int] = {name: t["epochs"] for name, t in DEFAULT_TRAINING.items()}
 
 
 def default_epochs(encoding: str | Any) -> int:
     """Epochs that :class:`BCPolicy` trains with ``max_iter=None`` for ``encoding`` (80 if not listed)."""
     return DEFAULT_EPOCHS.get(get_encoding(encoding).name, 80)
+
+
+def _default_training(encoding: str | Any, name: str, value: Any) -> Any:
+    """``value``, or the encoding's :data:`DEFAULT_TRAINING` entry ``name`` when it is None."""
+    if value is not None:
+        return value
+    fallback = {"learning_rate_init": 1e-3, "lr_schedule": "constant"}
+    return DEFAULT_TRAINING.get(get_encoding(encoding).name, {}).get(name, fallback[name])
 
 
 _BLAS_PRIMED = False
@@ -136,15 +152,18 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         L2 penalty of the network.
     batch_size : int, default 200
         Minibatch size (at most the number of training samples).
-    learning_rate_init : float, default 1e-3
-    lr_schedule : {"constant", "linear"}, default "constant"
+    learning_rate_init : float or None, default None
+        Adam's step size; None: the encoding's :data:`DEFAULT_TRAINING` (2e-3 for ``"thesis"``,
+        1e-3 for ``"relative"``).
+    lr_schedule : {"constant", "linear"} or None, default None
         Adam's step size over the epochs of one :meth:`fit`: ``learning_rate_init`` throughout,
-        or falling linearly from it, ``learning_rate_init * (1 - e / E)`` in epoch e of E.
+        or falling linearly from it, ``learning_rate_init * (1 - e / E)`` in epoch e of E; None:
+        the encoding's (linear for ``"thesis"``, constant for ``"relative"``).
     max_iter : int or None, default None
-        Epochs (passes over the data); None: :data:`DEFAULT_EPOCHS` of the encoding, 80 for
+        Epochs (passes over the data); None: :data:`DEFAULT_EPOCHS` of the encoding, 40 for
         ``"thesis"`` and 20 for ``"relative"`` (the thesis's absolute coordinates are slower to
         learn; the success rates that chose these numbers are in
-        ``docs/studies/bc_learning_curve.md``).
+        ``docs/studies/bc_learning_curve.md`` and ``docs/studies/performance.md``).
     early_stopping : bool, default False
         Hold out ``validation_fraction`` of the *episodes* (not of the correlated samples), stop
         when their accuracy has not improved by ``tol`` for ``n_iter_no_change`` epochs, and keep
@@ -186,8 +205,8 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         solver: str = "adam",
         alpha: float = 1e-4,
         batch_size: int = 200,
-        learning_rate_init: float = 1e-3,
-        lr_schedule: str = "constant",
+        learning_rate_init: float | None = None,
+        lr_schedule: str | None = None,
         max_iter: int | None = None,
         early_stopping: bool = False,
         validation_fraction: float = 0.1,
@@ -224,8 +243,8 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
             raise ValueError(f"solver must be 'adam' or 'sgd' (trained epoch by epoch), got {self.solver!r}")
         non_negative_number(self.alpha, "alpha")
         positive_int(self.batch_size, "batch_size")
-        positive_number(self.learning_rate_init, "learning_rate_init")
-        one_of(LR_SCHEDULES)(self.lr_schedule, "lr_schedule")
+        optional(positive_number)(self.learning_rate_init, "learning_rate_init")
+        optional(one_of(LR_SCHEDULES))(self.lr_schedule, "lr_schedule")
         if self.max_iter is not None:
             positive_int(self.max_iter, "max_iter")
         positive_int(self.n_iter_no_change, "n_iter_no_change")
@@ -314,7 +333,7 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
                 solver=self.solver,
                 alpha=float(self.alpha),
                 batch_size=int(self.batch_size),
-                learning_rate_init=float(self.learning_rate_init),
+                learning_rate_init=float(_default_training(self.encoding, "learning_rate_init", self.learning_rate_init)),
                 max_iter=1,
                 shuffle=True,
                 random_state=self._rng,  # a RandomState instance: it advances from epoch to epoch
@@ -341,9 +360,11 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         network.set_params(batch_size=min(int(self.batch_size), int(y_train.size)))
         best_score, best_weights, stale = -math.inf, None, 0
         epochs = default_epochs(self.encoding) if self.max_iter is None else int(self.max_iter)
+        step = float(_default_training(self.encoding, "learning_rate_init", self.learning_rate_init))
+        falling = _default_training(self.encoding, "lr_schedule", self.lr_schedule) == "linear"
         for e in range(epochs):
-            if self.lr_schedule == "linear" and getattr(network, "_optimizer", None) is not None:
-                network._optimizer.learning_rate_init = float(self.learning_rate_init) * (1.0 - e / epochs)
+            if getattr(network, "_optimizer", None) is not None:  # Adam's step of this epoch
+                network._optimizer.learning_rate_init = step * (1.0 - e / epochs) if falling else step
             network.partial_fit(X_train, y_train, classes=CLASSES)
             self.n_iter_ += 1
             self.loss_curve_.append(float(network.loss_))
@@ -678,7 +699,7 @@ def training_epochs(
     >>> training_epochs(5, "relative"), training_epochs(5, "relative", schedule="equal_updates")
     (20, 160)
     >>> training_epochs(125, "thesis", schedule="equal_updates")
-    80
+    40
     """
     n_demos = positive_int(n_demos, "n_demos")
     reference_demos = positive_int(reference_demos, "reference_demos")
@@ -1073,6 +1094,8 @@ __all__ = [
     "SAVE_FORMAT",
     "SAVE_FORMAT_VERSION",
     "DEFAULT_EPOCHS",
+    "DEFAULT_TRAINING",
+    "LR_SCHEDULES",
     "SCHEDULES",
     "BCPolicy",
     "CloningRecipe",

@@ -8,7 +8,7 @@
         [--quiet]
 
 Policy kinds, each a :class:`dogsim.bc.CloningRecipe`. ``bc-<encoding>``: plain behavioural
-cloning, :data:`dogsim.bc.DEFAULT_EPOCHS` epochs (80 for the thesis encoding, 20 for the relative
+cloning, :data:`dogsim.bc.DEFAULT_EPOCHS` epochs (40 for the thesis encoding, 20 for the relative
 one) on 125 demonstrations of the heuristic dog (episodes 0..124 of the training seed);
 ``dagger-<encoding>``: that policy, then DAgger (:func:`dogsim.bc.dagger`): 4 rounds in which it
 drives 40 episodes (later episodes of the training seed), the heuristic labels the states it
@@ -54,8 +54,10 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from dogsim.bc import BCPolicy, CloningRecipe, training_epochs
+from dogsim.bc import BCPolicy, CloningRecipe, setup_config, training_epochs
+from dogsim.demos import SnappedExpert
 from dogsim.encodings import ENCODINGS
+from dogsim.env import SETUPS
 from dogsim.evaluate import evaluate, paired_difference, wilson_interval
 from studies._common import (
     Result,
@@ -117,6 +119,10 @@ class GeneralisationConfig(StudyConfig):
     eval_seed : int, default 1000
         Must differ from ``seed``.
     max_steps : int, default 500
+        Time limit in decisions (actions; 1,500 simulator steps in chapter 3).
+    setup : {"chapter2", "chapter3"}, default "chapter2"
+        The task (:meth:`dogsim.env.HerdingConfig.named`); in chapter 3 the heuristic is
+        shepherd_gym's, :class:`dogsim.demos.SnappedExpert`.
     epochs : int or None, default None
         Epochs of plain cloning; None: :func:`dogsim.bc.default_epochs` of each encoding.
     hidden_layer_sizes : tuple of int, default (256, 256, 64)
@@ -152,7 +158,7 @@ class GeneralisationConfig(StudyConfig):
     max_steps: int = dog_setting("max_steps")
     epochs: int | None = setting(None, quick=1, check=optional(positive_int),
                                  help="epochs of plain cloning (default: dogsim.bc.default_epochs of each encoding, "
-                                      "80 thesis, 20 relative)")
+                                      "40 thesis, 20 relative)")
     hidden_layer_sizes: tuple[int, ...] = dog_setting("hidden_layer_sizes")
     dagger_rounds: int = setting(4, quick=1, check=positive_int, help="DAgger rounds")
     dagger_episodes: int = dog_setting("dagger_episodes", quick=2)
@@ -167,6 +173,9 @@ class GeneralisationConfig(StudyConfig):
     )
     limit_encoding: str = setting("thesis", choices=tuple(ENCODINGS),
                                   help="encoding of the limiting conditions' DAgger policies")
+    setup: str = setting("chapter2", choices=SETUPS,
+                         help="the task: chapter2 (the default) or chapter3, the thesis's chapter 3 experiments' own "
+                              "(dogsim.env.HerdingConfig.thesis_chapter3; max_steps counts actions)")
     n_jobs: int = dog_setting("n_jobs")
 
     def check(self) -> None:
@@ -182,7 +191,7 @@ class GeneralisationConfig(StudyConfig):
         recipe = CloningRecipe(
             encoding=encoding, n_sheep=demo_sheep, n_demos=self.n_demos, seed=self.seed,
             epochs=training_epochs(self.n_demos, encoding, epochs=self.epochs),
-            hidden_layer_sizes=self.hidden_layer_sizes, max_steps=self.max_steps,
+            hidden_layer_sizes=self.hidden_layer_sizes, max_steps=self.max_steps, setup=self.setup,
         )
         if dagger_sheep is None:
             return recipe
@@ -191,7 +200,7 @@ class GeneralisationConfig(StudyConfig):
     def evaluation(self) -> dict[str, int]:
         """The evaluation of every policy and the heuristic, per flock size: episodes, seed, time limit."""
         return {"version": CELL_VERSION, "eval_episodes": self.eval_episodes, "eval_seed": self.eval_seed,
-                "max_steps": self.max_steps}
+                "max_steps": self.max_steps, **({"setup": self.setup} if self.setup != "chapter2" else {})}
 
 
 # -- policies and evaluations (module level: joblib workers import them) --------------------------
@@ -232,8 +241,11 @@ def _evaluate_cell(recipe: CloningRecipe | None, n_sheep: int, settings: dict[st
     name = "heuristic" if recipe is None else policy_name(recipe)
 
     def compute() -> dict[str, Any]:
-        policy: Any = "heuristic" if recipe is None else BCPolicy.load(_policy_path(Path(cache), recipe))
-        result = evaluate(policy, n_sheep, settings["eval_episodes"], settings["eval_seed"], settings["max_steps"])
+        setup = settings.get("setup", "chapter2")
+        expert: Any = SnappedExpert() if setup == "chapter3" else "heuristic"  # each setup's own heuristic
+        policy: Any = expert if recipe is None else BCPolicy.load(_policy_path(Path(cache), recipe))
+        result = evaluate(policy, n_sheep, settings["eval_episodes"], settings["eval_seed"],
+                          config=setup_config(setup, settings["max_steps"]))
         return {"name": name, "n_sheep": n_sheep, "success": result.success.tolist(), "steps": result.steps.tolist()}
 
     path = Path(cache) / f"eval_{name.replace(' ', '_')}_n{n_sheep}_{digest(key)}.json"
@@ -420,14 +432,15 @@ def targets_table(config: GeneralisationConfig, roles: dict[str, Any], table: pd
 def _markdown(config: GeneralisationConfig, roles: dict[str, Any], table: pd.DataFrame, comparison: pd.DataFrame,
               targets: dict[str, dict[str, Any]], heuristic: dict[int, dict[str, Any]]) -> str:
     reference = roles["reference_sheep"]
-    epochs = "the default epochs per encoding (thesis 80, relative 20)" if config.epochs is None else config.epochs
+    epochs = "the default training per encoding (thesis 40 epochs with a falling step, relative 20; dogsim.bc.DEFAULT_TRAINING)" if config.epochs is None else config.epochs
     lines = [
         "# Generalisation of the cloned dog to other flock sizes (thesis 3.4.1-3.4.2)",
         "",
         f"Training seed {config.seed}, {config.n_demos} demonstrations, {epochs} epochs of plain BC; DAgger "
         f"{config.dagger_rounds} rounds x {config.dagger_episodes} episodes, {config.dagger_epochs} epochs each. "
         f"Evaluation: {config.eval_episodes} episodes of seed {config.eval_seed} per flock size, the same for every "
-        f"policy and the heuristic, at most {config.max_steps} steps.",
+        f"policy and the heuristic, at most {config.max_steps} steps"
+        + (f" (actions), in the {config.setup} setup." if config.setup != "chapter2" else "."),
         "",
         f"## Trained with {reference} sheep: success rate per test flock size (beyond the thesis: the four kinds)",
         "",

@@ -2,7 +2,7 @@
 
 ::
 
-    python -m studies.bc_learning_curve [--out DIR] [--quick] [--demos 5 10 20 40 80 125]
+    python -m studies.bc_learning_curve [--out DIR] [--quick] [--demos 5 10 20 40 80 100 125 150]
         [--seeds 0 1 2] [--sheep 25] [--encodings thesis relative] [--epochs E] [--eval-episodes 125]
         [--eval-seed 1000] [--dagger-rounds 4] [--n-jobs 2] [--quiet]
 
@@ -31,7 +31,7 @@ desired direction; the study also trains, for the first seed and every encoding,
 those states left out (plain and DAgger) and reports the comparison (``stopped.csv``).
 
 Emergent phases (Fig. 3.3): for the first seed's policies trained on few, middling and many
-demonstrations (20, 80, 125) and the DAgger policy, and for the heuristic, the mean over the
+demonstrations (20, 100, 150, as in the thesis) and the DAgger policy, and for the heuristic, the mean over the
 evaluation episodes of the distance from the flock's centre to its furthest sheep and to the goal
 at every step (finished episodes held at their last state), and one sample trajectory each.
 
@@ -145,7 +145,8 @@ class LearningCurveConfig(StudyConfig):
 
     Parameters
     ----------
-    demos : tuple of int, default (5, 10, 20, 40, 80, 125)
+    demos : tuple of int, default (5, 10, 20, 40, 80, 100, 125, 150)
+        (the thesis's curve goes to 150, Fig. 3.2)
         Numbers of demonstration episodes t.
     seeds : tuple of int, default (0, 1, 2)
         Training seeds (demonstrations and network initialisation).
@@ -168,8 +169,8 @@ class LearningCurveConfig(StudyConfig):
     dagger_rounds, dagger_episodes, dagger_epochs : int, default 4, 40, 5
     stopped_seeds : tuple of int, default (0,)
         Seeds for which t = dagger_demos is also trained without the expert's stopped states.
-    phase_demos : tuple of int, default (20, 80, 125)
-        Fig. 3.3's few, middling and many demonstrations (first seed).
+    phase_demos : tuple of int, default (20, 100, 150)
+        Fig. 3.3's few, middling and many demonstrations (first seed), as in the thesis.
     n_jobs : int, default 2
         joblib workers (one BLAS thread each); the numbers do not depend on it.
     out, quick, verbose
@@ -181,7 +182,7 @@ class LearningCurveConfig(StudyConfig):
 
     study: ClassVar[str] = "bc_learning_curve"
 
-    demos: tuple[int, ...] = setting((5, 10, 20, 40, 80, 125), quick=(2, 4), metavar="T", check=positive_ints,
+    demos: tuple[int, ...] = setting((5, 10, 20, 40, 80, 100, 125, 150), quick=(2, 4), metavar="T", check=positive_ints,
                                      help="numbers of demonstration episodes t")
     seeds: tuple[int, ...] = setting((0, 1, 2), quick=(0, 1), check=non_negative_ints,
                                      help="training seeds (demonstrations and network initialisation)")
@@ -191,7 +192,7 @@ class LearningCurveConfig(StudyConfig):
                                          help="what the policies observe (dogsim.encodings)")
     epochs: int | None = setting(None, quick=2, check=optional(positive_int),
                                  help="epochs E of plain cloning at t >= reference_demos (default: "
-                                      "dogsim.bc.default_epochs of each encoding, 80 thesis, 20 relative)")
+                                      "dogsim.bc.default_epochs of each encoding, 40 thesis, 20 relative)")
     reference_demos: int = setting(40, quick=4, metavar="T", check=positive_int,
                                    help="below this many demonstrations the equal_updates schedule trains "
                                         "ceil(E * reference_demos / t) epochs")
@@ -208,7 +209,7 @@ class LearningCurveConfig(StudyConfig):
         (0,), nargs="*", metavar="SEED", check=sequence_of(non_negative_int, empty=True),
         help="seeds whose policies on dagger_demos demonstrations are also trained without the expert's stopped states",
     )
-    phase_demos: tuple[int, ...] = setting((20, 80, 125), quick=(4,), metavar="T", check=positive_ints,
+    phase_demos: tuple[int, ...] = setting((20, 100, 150), quick=(4,), metavar="T", check=positive_ints,
                                            help="Fig. 3.3's demonstration counts (first seed), among demos")
     n_jobs: int = dog_setting("n_jobs")
 

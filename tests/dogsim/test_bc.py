@@ -86,7 +86,7 @@ def test_the_default_network_is_the_thesis_one():
         np.random.default_rng(0).normal(size=(30, 10)), np.arange(30) % 8
     ).pipeline_["mlp"]
     assert network.hidden_layer_sizes == (256, 256, 64)
-    assert (network.activation, network.solver, network.learning_rate_init) == ("relu", "adam", 1e-3)
+    assert (network.activation, network.solver, network.learning_rate_init) == ("relu", "adam", 2e-3)
 
 
 def test_act_chooses_for_all_episodes_in_one_call(policy, monkeypatch):
@@ -159,7 +159,7 @@ def test_bad_arguments_are_refused_by_name(demos, policy):
         BCPolicy(max_iter=0).fit(demos)
     with pytest.raises(ValueError, match=r"hidden_layer_sizes must be a non-empty sequence of positive integers, got \(8, True\)"):
         BCPolicy(hidden_layer_sizes=(8, True)).fit(demos)
-    with pytest.raises(ValueError, match="learning_rate_init must be a positive finite number, got 0"):
+    with pytest.raises(ValueError, match="learning_rate_init must be None or a positive finite number, got 0"):
         BCPolicy(learning_rate_init=0).fit(demos)
     with pytest.raises(ValueError, match=r"validation_fraction must be a number in \(0, 1\), got 1.0"):
         BCPolicy(validation_fraction=1.0).fit(demos)
@@ -223,7 +223,7 @@ def test_the_default_epochs_depend_on_the_encoding():
     from dogsim.bc import DEFAULT_EPOCHS, default_epochs
 
     assert BCPolicy().get_params()["max_iter"] is None
-    assert default_epochs("thesis") == DEFAULT_EPOCHS["thesis"] == 80
+    assert default_epochs("thesis") == DEFAULT_EPOCHS["thesis"] == 40
     assert default_epochs("relative") == DEFAULT_EPOCHS["relative"] == 20
     demos = collect_demonstrations(n_sheep=5, n_episodes=1, seed=0, max_steps=10, encoding="relative")
     policy = BCPolicy(encoding="relative", hidden_layer_sizes=(8,), random_state=0).fit(demos)
@@ -320,3 +320,15 @@ def test_dogsim_train_takes_a_curriculum(tmp_path, capsys):
 
     summary = json.loads(capsys.readouterr().out)
     assert [s["n_sheep"] for s in summary["curriculum"]] == [4, 6] and summary["epochs"] == 2
+
+
+def test_the_thesis_encoding_trains_with_a_falling_step_and_the_relative_with_a_constant_one(demos):
+    from dogsim.bc import DEFAULT_TRAINING
+
+    assert DEFAULT_TRAINING["thesis"]["lr_schedule"] == "linear"
+    policy = BCPolicy(max_iter=4, random_state=0).fit(demos)
+    # after epoch e of 4 (0-based) began, Adam's step was 2e-3 * (1 - e / 4): the last one 5e-4
+    assert policy.pipeline_["mlp"]._optimizer.learning_rate_init == pytest.approx(5e-4)
+    steady = BCPolicy(encoding="relative", max_iter=3, random_state=0).fit(
+        collect_demonstrations(6, 2, 0, encoding="relative", max_steps=30))
+    assert steady.pipeline_["mlp"]._optimizer.learning_rate_init == 1e-3
