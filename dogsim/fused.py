@@ -11,8 +11,9 @@ of a batch are dealt out to one thread per core (:func:`set_threads`, :func:`get
   (the sheep's response to the dog's new position, from a step's uniform draws), for every
   episode of a batch;
 * :func:`run_heuristic` runs whole blocks of steps of a :class:`dogsim.env.HerdingSimulation`
-  under a :class:`~dogsim.shepherd.HeuristicDog` without returning to Python: the dog's rule, its
-  move, the sheep's step, the goal test, for as many steps as the random draws of the block last.
+  under a :class:`~dogsim.shepherd.HeuristicDog` (with several dogs, each running it on its own:
+  the naive strategy) without returning to Python: the dogs' rule, their moves, the sheep's step,
+  the goal test, for as many steps as the random draws of the block last.
 
 The kernel is a second *implementation* of the reference rules, not a second model: it performs
 the same floating-point operations in the same order (the centre of mass as a running sum, each
@@ -27,7 +28,8 @@ cells' keys, so that a step costs O(N log N) at worst); only the sheep that move
 dog within r_s, or a grazing draw) have their forces computed, the others stand as in the
 reference.
 
-Where it applies (:func:`fused_applies`): numba is installed, one dog, the Strömbom terms alone
+Where it applies (:func:`fused_applies`): numba is installed, any number of dogs (the dog
+repulsion summed over the dogs in order, as the reference sums it), the Strömbom terms alone
 (no fence, obstacles or extra sheep terms) with attraction to the global centre of mass
 (``FlockParams(n_neighbours=None)``, the thesis's). :func:`run_heuristic` also needs the thesis's
 chapter 2 episode (:func:`heuristic_applies`: full vision, one goal, success or time alone, one
@@ -88,8 +90,6 @@ def fused_applies(config: Any) -> str | None:
         return "the fused step needs numba (pip install numba)"
     if flock.n_neighbours is not None:
         return "the fused step has no local centre of mass (FlockParams(n_neighbours=...))"
-    if getattr(config, "n_dogs", 1) != 1:
-        return f"the fused step has one dog, the task has n_dogs={config.n_dogs}"
     if getattr(flock, "fence", None) is not None or getattr(flock, "obstacles", ()):
         return "the fused step has no fence or obstacles"
     if getattr(config, "sheep_terms", ()):
@@ -165,8 +165,8 @@ def sheep_step(
     Parameters
     ----------
     positions, headings : ndarray of shape (n_episodes, n_sheep, 2)
-    dog : ndarray of shape (n_episodes, 2)
-        The dog's position the sheep respond to.
+    dog : ndarray of shape (n_episodes, 2) or (n_episodes, n_dogs, 2)
+        The dogs' positions the sheep respond to.
     uniforms : ndarray of shape (n_episodes, n_sheep, 2)
         The step's uniform draws in [0, 1): column 0 the noise angle over 2 pi, column 1 the
         grazing draw (:func:`dogsim.flock.noise_from_uniforms`).
@@ -192,13 +192,15 @@ def sheep_step(
     for name, array in (("headings", headings), ("uniforms", uniforms)):
         if array.shape != positions.shape:
             raise ValueError(f"{name} must have the shape of positions {positions.shape}, got {array.shape}")
-    if dog.shape != (positions.shape[0], 2):
-        raise ValueError(f"dog must have shape ({positions.shape[0]}, 2), got {dog.shape}")
+    n = positions.shape[0]
+    if dog.shape == (n, 2):
+        dog = dog[:, None, :]
+    if dog.ndim != 3 or dog.shape[0] != n or dog.shape[2] != 2:
+        raise ValueError(f"dog must have shape ({n}, 2) or ({n}, n_dogs, 2), got {dog.shape}")
     new_positions = positions.copy()
     new_headings = headings.copy()
-    n = positions.shape[0]
-    state = (new_positions, new_headings, dog.copy(), np.zeros((n, 2)), np.zeros(n, np.intp), np.zeros(n, bool),
-             np.zeros(n, bool))
+    state = (new_positions, new_headings, np.ascontiguousarray(dog), np.zeros(dog.shape), np.zeros(n, np.intp),
+             np.zeros(n, bool), np.zeros(n, bool))
     # no goal (radius -1) and no time limit: the sheep's step alone
     _launch(*state, uniforms[:, None], 0, 1, sheep_parameters(params), np.zeros(6), np.array([0.0, 0.0, -1.0]),
             np.iinfo(np.intp).max, False)
@@ -314,8 +316,8 @@ def run_heuristic(simulation: Any, dog: Any, progress: Any = None) -> Any:
         n_block = draws.shape[1] - first
         sheep = state.sheep.copy()
         headings = state.headings.copy()
-        dogs = np.ascontiguousarray(state.dogs[:, 0])
-        dog_headings = np.ascontiguousarray(state.dog_headings[:, 0])
+        dogs = state.dogs.copy()
+        dog_headings = state.dog_headings.copy()
         steps = state.steps.copy()
         success = state.success.copy()
         done = state.done.copy()
@@ -325,7 +327,7 @@ def run_heuristic(simulation: Any, dog: Any, progress: Any = None) -> Any:
         taken = max(1, int(np.count_nonzero(running))) if done.all() else n_block
         simulation.advance_clock(taken)
         state = dataclasses.replace(
-            state, sheep=sheep, headings=headings, dogs=dogs[:, None, :], dog_headings=dog_headings[:, None, :],
+            state, sheep=sheep, headings=headings, dogs=dogs, dog_headings=dog_headings,
             steps=steps, success=success, done=done,
         )
         simulation.state = state
@@ -469,13 +471,13 @@ if HAVE_NUMBA:
         xs = np.empty(n)
         ys = np.empty(n)
         cell_start = np.empty(_CELLS_PER_SHEEP * n + 257, dtype=np.intp)
-        dist = np.empty(n)
+        threatened = np.empty(n, dtype=np.bool_)
         nb_j = np.empty(n, dtype=np.intp)
         nb_ux = np.empty(n)
         nb_uy = np.empty(n)
         perm = np.empty(n, dtype=np.intp)
         bounds = np.zeros(6, dtype=np.intp)
-        return key, idx, sorted_key, xs, ys, cell_start, dist, nb_j, nb_ux, nb_uy, perm, bounds
+        return key, idx, sorted_key, xs, ys, cell_start, threatened, nb_j, nb_ux, nb_uy, perm, bounds
 
     @_inline
     def _centre(pos):  # pragma: no cover - compiled
@@ -489,11 +491,12 @@ if HAVE_NUMBA:
         return sx / n, sy / n
 
     @_inline
-    def _sheep_step(pos, head, cx, cy, dog_x, dog_y, u, prm, out_pos, out_head, key, idx, sorted_key, xs, ys,
-                    cell_start, dist, nb_j, nb_ux, nb_uy, perm, bounds):  # pragma: no cover - compiled
+    def _sheep_step(pos, head, cx, cy, dogs, u, prm, out_pos, out_head, key, idx, sorted_key, xs, ys,
+                    cell_start, threatened, nb_j, nb_ux, nb_uy, perm, bounds):  # pragma: no cover - compiled
         """One episode's sheep step (``StrombomFlock._step``): reads pos/head, writes out_pos/out_head.
 
-        (cx, cy) is the centre of mass of ``pos``. ``out_pos`` may not be ``pos``; ``out_head`` may
+        (cx, cy) is the centre of mass of ``pos``, ``dogs`` the dogs' positions, shape (n_dogs, 2)
+        (the dog repulsion is summed over the dogs in order). ``out_pos`` may not be ``pos``; ``out_head`` may
         be ``head``. A sheep that does not move this step (no dog within r_s, no grazing draw)
         keeps its position and heading and its forces are not computed. The others are visited
         in cell order, so that consecutive sheep read neighbouring memory, and each one's
@@ -511,15 +514,19 @@ if HAVE_NUMBA:
         p = prm[_P]
         r2 = prm[_R2]
         two_pi = 2.0 * np.pi
+        n_dogs = dogs.shape[0]
         movers = 0
         for i in range(n):
-            ox = pos[i, 0] - dog_x
-            oy = pos[i, 1] - dog_y
-            d = np.sqrt(ox * ox + oy * oy)
-            dist[i] = d
+            near = False
+            for j in range(n_dogs):
+                ox = pos[i, 0] - dogs[j, 0]
+                oy = pos[i, 1] - dogs[j, 1]
+                if np.sqrt(ox * ox + oy * oy) < r_s:
+                    near = True
+            threatened[i] = near
             out_pos[i, 0] = pos[i, 0]
             out_pos[i, 1] = pos[i, 1]
-            if d < r_s or u[i, 1] < p:
+            if near or u[i, 1] < p:
                 movers += 1
         if movers == 0:
             for i in range(n):
@@ -537,8 +544,7 @@ if HAVE_NUMBA:
             bounds[a] = 0
         for t in range(n):
             i = idx[t]
-            d = dist[i]
-            near = d < r_s
+            near = threatened[i]
             if not (near or u[i, 1] < p):
                 out_head[i, 0] = head[i, 0]
                 out_head[i, 1] = head[i, 1]
@@ -604,14 +610,26 @@ if HAVE_NUMBA:
             ty += np.sin(angle) * e
             if near:
                 ax, ay = _unit(cx - x, cy - y)
-                ox = x - dog_x
-                oy = y - dog_y
-                if d > 1e-12:
-                    dx = ox / d
-                    dy = oy / d
-                else:
-                    dx = 0.0
-                    dy = 0.0
+                # R_s: sum over the dogs, in order, of [|x - d_j| < r_s] unit(x - d_j)
+                dx = 0.0
+                dy = 0.0
+                for j in range(n_dogs):
+                    ox = x - dogs[j, 0]
+                    oy = y - dogs[j, 1]
+                    d = np.sqrt(ox * ox + oy * oy)
+                    gate = 1.0 if d < r_s else 0.0
+                    if d > 1e-12:
+                        ux = ox / d
+                        uy = oy / d
+                    else:
+                        ux = 0.0
+                        uy = 0.0
+                    if j == 0:
+                        dx = gate * ux
+                        dy = gate * uy
+                    else:
+                        dx += gate * ux
+                        dy += gate * uy
                 tx += ax * c + dx * rho_s
                 ty += ay * c + dy * rho_s
             norm = np.sqrt(tx * tx + ty * ty)
@@ -684,7 +702,7 @@ if HAVE_NUMBA:
         goal_y = goal[1]
         radius = goal[2]
         scratch = _scratch(n)
-        key, idx, sorted_key, xs, ys, cell_start, dist, nb_j, nb_ux, nb_uy, perm, bounds = scratch
+        key, idx, sorted_key, xs, ys, cell_start, threatened, nb_j, nb_ux, nb_uy, perm, bounds = scratch
         other = np.empty((n, 2))
         for r in range(rows.shape[0]):
             b = rows[r]
@@ -696,15 +714,16 @@ if HAVE_NUMBA:
             cx, cy = _centre(pos)
             swapped = False
             for k in range(n_block):
-                if heuristic:
-                    mx, my = _heuristic_move(pos, cx, cy, dogs[b, 0], dogs[b, 1], goal_x, goal_y, dog_prm)
-                    length = mx * mx + my * my
-                    if length > 0.0:  # the dog's heading: the direction of its last move
-                        dog_headings[b, 0], dog_headings[b, 1] = _unit(mx, my)
-                    dogs[b, 0] = dogs[b, 0] + mx
-                    dogs[b, 1] = dogs[b, 1] + my
-                _sheep_step(pos, head, cx, cy, dogs[b, 0], dogs[b, 1], draws[b, first + k], prm, buffer, head,
-                            key, idx, sorted_key, xs, ys, cell_start, dist, nb_j, nb_ux, nb_uy, perm, bounds)
+                if heuristic:  # every dog runs the heuristic on its own (from the same sheep)
+                    for j in range(dogs.shape[1]):
+                        mx, my = _heuristic_move(pos, cx, cy, dogs[b, j, 0], dogs[b, j, 1], goal_x, goal_y, dog_prm)
+                        length = mx * mx + my * my
+                        if length > 0.0:  # the dog's heading: the direction of its last move
+                            dog_headings[b, j, 0], dog_headings[b, j, 1] = _unit(mx, my)
+                        dogs[b, j, 0] = dogs[b, j, 0] + mx
+                        dogs[b, j, 1] = dogs[b, j, 1] + my
+                _sheep_step(pos, head, cx, cy, dogs[b], draws[b, first + k], prm, buffer, head,
+                            key, idx, sorted_key, xs, ys, cell_start, threatened, nb_j, nb_ux, nb_uy, perm, bounds)
                 pos, buffer = buffer, pos
                 swapped = not swapped
                 took[b, k] = 1

@@ -17,8 +17,8 @@ def _reference_step(positions, headings, dog, uniforms, params):
     return StrombomFlock(params).step(positions, headings, dog, noise, graze)
 
 
-@pytest.mark.parametrize("n_sheep", [1, 2, 30])
-def test_sheep_step_equals_the_reference_on_the_same_draws(n_sheep):
+@pytest.mark.parametrize(("n_sheep", "n_dogs"), [(1, 1), (2, 1), (30, 1), (30, 3)])
+def test_sheep_step_equals_the_reference_on_the_same_draws(n_sheep, n_dogs):
     rng = np.random.default_rng(n_sheep)
     # a spread flock, a packed flock (many pairs within r_a) and a far straggler
     positions = rng.uniform(75.0, 150.0, (5, n_sheep, 2))
@@ -27,6 +27,8 @@ def test_sheep_step_equals_the_reference_on_the_same_draws(n_sheep):
     angle = rng.uniform(0.0, 2.0 * np.pi, (5, n_sheep))
     headings = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
     dog = np.array([[90.0, 90.0], [101.0, 101.0], [300.0, 300.0], [120.0, 80.0], [0.0, 0.0]])
+    if n_dogs > 1:  # the first dog as above, the others around the flock
+        dog = np.concatenate([dog[:, None], rng.uniform(60.0, 170.0, (5, n_dogs - 1, 2))], axis=1)
     params = FlockParams(p=0.3)
     for _ in range(3):
         uniforms = rng.random(positions.shape)
@@ -37,8 +39,9 @@ def test_sheep_step_equals_the_reference_on_the_same_draws(n_sheep):
         positions, headings = expected
 
 
-def test_a_run_under_the_heuristic_equals_the_reference():
-    config = HerdingConfig(max_steps=150)
+@pytest.mark.parametrize("n_dogs", [1, 2])
+def test_a_run_under_the_heuristic_equals_the_reference(n_dogs):
+    config = HerdingConfig(max_steps=150, n_dogs=n_dogs)
     a = run(HeuristicDog(), 12, 6, seed=3, config=config, engine="reference")
     b = run(HeuristicDog(), 12, 6, seed=3, config=config, engine="fused")
     np.testing.assert_array_equal(a.steps, b.steps)
@@ -47,12 +50,14 @@ def test_a_run_under_the_heuristic_equals_the_reference():
         np.testing.assert_allclose(getattr(b.final_state, name), getattr(a.final_state, name), rtol=0, atol=1e-12)
 
 
-def test_the_simulation_steps_equal_the_reference_under_any_displacements():
+@pytest.mark.parametrize("n_dogs", [1, 3])
+def test_the_simulation_steps_equal_the_reference_under_any_displacements(n_dogs):
     rng = np.random.default_rng(0)
-    sims = {e: HerdingSimulation(9, 4, seed=1, config=HerdingConfig(max_steps=40), engine=e) for e in ("reference", "fused")}
+    config = HerdingConfig(max_steps=40, n_dogs=n_dogs)
+    sims = {e: HerdingSimulation(9, 4, seed=1, config=config, engine=e) for e in ("reference", "fused")}
     assert {e: s.engine for e, s in sims.items()} == {"reference": "reference", "fused": "fused"}
     for _ in range(40):
-        move = rng.normal(size=(4, 2))
+        move = rng.normal(size=(4, n_dogs, 2))
         states = {e: s.step(move) for e, s in sims.items()}
         np.testing.assert_allclose(states["fused"].sheep, states["reference"].sheep, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(states["fused"].done, states["reference"].done)
@@ -74,11 +79,12 @@ def test_the_threads_do_not_change_the_numbers():
 
 def test_auto_falls_back_to_the_reference_where_the_kernel_does_not_apply():
     assert HerdingSimulation(5, 1, engine="auto").engine == "fused"
-    assert HerdingSimulation(5, 1, config=HerdingConfig(n_dogs=2)).engine == "reference"
-    assert HerdingSimulation(5, 1, config=HerdingConfig(flock=FlockParams(fence=300.0))).engine == "reference"
+    assert HerdingSimulation(5, 1, config=HerdingConfig(n_dogs=2)).engine == "fused"
+    fenced = HerdingConfig(flock=FlockParams(fence=300.0))
+    assert HerdingSimulation(5, 1, config=fenced).engine == "reference"
     assert HerdingSimulation(5, 1, config=HerdingConfig(flock=FlockParams(n_neighbours=3))).engine == "reference"
-    with pytest.raises(ValueError, match="engine='fused' cannot run this task: the fused step has one dog, the task has n_dogs=2"):
-        HerdingSimulation(5, 1, config=HerdingConfig(n_dogs=2), engine="fused")
+    with pytest.raises(ValueError, match="engine='fused' cannot run this task: the fused step has no fence or obstacles"):
+        HerdingSimulation(5, 1, config=fenced, engine="fused")
     with pytest.raises(ValueError, match="engine must be one of"):
         HerdingSimulation(5, 1, engine="fast")
     assert fused.heuristic_applies(HerdingConfig(vision_radius=20.0)) == "the fused heuristic dog sees every sheep"
