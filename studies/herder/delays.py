@@ -147,6 +147,7 @@ def _figure(out: Path, seeds: dict[str, dict[str, Any]], dog: dict[str, Any]) ->
             ax.plot(prof["delay"], prof["delta_rss"], marker=".", lw=1, label=f"seed {seed}")
         ax.axvline(TRUE_DELAYS[term], color="k", ls="--", lw=0.8)
         ax.set_yscale("symlog", linthresh=1e-2)
+        ax.set_ylim(bottom=0.0)
         ax.set_title(term, fontsize=9)
         ax.set_xlabel("delay (frames)")
     axes[0].set_ylabel("RSS above its minimum")
@@ -157,7 +158,8 @@ def _figure(out: Path, seeds: dict[str, dict[str, Any]], dog: dict[str, Any]) ->
         prof = prof[prof["term"] == "dog_repulsion"]
         ax.plot(prof["delay"], prof["delta_rss"], marker=".", lw=1, label=f"pairing {pairing}")
     ax.axvline(DOGSIM_SHIFT, color="k", ls="--", lw=0.8)
-    ax.set_yscale("symlog", linthresh=1e-2)
+    ax.set_yscale("symlog", linthresh=1e-4)
+    ax.set_ylim(bottom=0.0)
     ax.set_title("dogsim: dog_repulsion", fontsize=9)
     ax.set_xlabel("delay (frames)")
     ax.legend(fontsize=6)
