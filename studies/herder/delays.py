@@ -311,8 +311,9 @@ def run(out: Path, quick: bool, n_jobs: int = 1, progress: Any = None, sizes: di
     return {"summary": summary, "markdown": markdown}
 
 
-if __name__ == "__main__":  # pragma: no cover - a quick look: python -m studies.herder.delays
+if __name__ == "__main__":  # pragma: no cover - python -m studies.herder.delays [DIR] [--full]
     import sys
 
-    result = run(Path(sys.argv[1] if len(sys.argv) > 1 else "results/herder"), quick="--full" not in sys.argv)
+    paths = [a for a in sys.argv[1:] if not a.startswith("--")]
+    result = run(Path(paths[0] if paths else "results/herder"), quick="--full" not in sys.argv)
     print(result["markdown"])
