@@ -16,10 +16,15 @@ kind              the column of basis function b (per focal agent)
                   mean unit offset from the neighbours, weighted by the basis function
 ``"alignment"``   ``sum_j phi_b(d_ij) unit(v_j(t-1)) / max(1, sum_j phi_b(d_ij))``: the
                   neighbours' previous headings
+``"centre"``      ``phi_b(|x_i - H|) unit(COM - x_i)``: towards the followers' centre of
+                  mass, with a strength that is a function of the herder's distance (a
+                  sheep attracted to the flock only while the dog is near, Strömbom's threat
+                  response)
 ================  =======================================================================
 
 so ``f > 0`` pushes away (repulsion) and ``f < 0`` pulls towards (attraction); for alignment
-``f > 0`` turns the agent towards its neighbours' headings. ``normalise="unit"`` scales a
+``f > 0`` turns the agent towards its neighbours' headings, for the centre ``f > 0`` pulls it
+towards the centre. ``normalise="unit"`` scales a
 neighbour sum to a unit vector (Strömbom's repulsion), ``"sum"`` leaves it a sum. The bases:
 
 =============  ==========================================================================
@@ -92,12 +97,16 @@ from forcefit.library import DesignMatrix, ForceLibrary
 from forcefit.terms import ForceTerm
 from forcefit.validation import non_negative_int, non_negative_number, one_of, positive_number
 
-KINDS = ("herder", "neighbours", "alignment")
+KINDS = ("herder", "neighbours", "alignment", "centre")
 BASES = ("hat", "bspline", "step")
 NORMALISATIONS = ("mean", "count", "unit", "sum")
 BEARINGS = ("all", "front", "back")
+#: the roughness penalties of a kernel's coefficients (:class:`KernelRegression`)
+PENALTIES = ("second_difference", "total_variation")
 _SIGNS = {"+": 1.0, "positive": 1.0, "-": -1.0, "negative": -1.0}
 _MONOTONE = {"increasing": 1.0, "decreasing": -1.0}
+#: the smoothing of |x| in the total variation of the cosine refinement
+_TV_EPS = 1e-4
 
 
 # ---------------------------------------------------------------------------------------------
@@ -195,6 +204,19 @@ def constraint_grid(knots: Sequence[float], basis: str) -> FloatArray:
     return k[:-1].copy()
 
 
+def difference_matrix(kernel: Kernel, penalty: str) -> FloatArray:
+    """The rows of a kernel's roughness penalty: differences of its coefficients.
+
+    Second differences for ``"second_difference"``, first differences for
+    ``"total_variation"``; for hats and B-splines the coefficients are followed by the 0 the
+    kernel takes at its maximum range, so the penalty sees the last step down to 0.
+    """
+    one_of(PENALTIES)(penalty, "penalty")
+    n = kernel.n_basis + (0 if kernel.basis == "step" else 1)
+    order = 2 if penalty == "second_difference" else 1
+    return np.diff(np.eye(n), order, axis=0)[:, : kernel.n_basis]
+
+
 # ---------------------------------------------------------------------------------------------
 # the columns: one force term per basis function
 
@@ -206,7 +228,7 @@ class KernelColumn(ForceTerm):
 
     Parameters
     ----------
-    kind : {"herder", "neighbours", "alignment"}
+    kind : {"herder", "neighbours", "alignment", "centre"}
     knots : tuple of float
     index : int
         Which basis function.
@@ -248,15 +270,15 @@ class KernelColumn(ForceTerm):
 
     @property
     def requires_herder(self) -> bool:  # type: ignore[override]
-        return self.kind == "herder"
+        return self.kind in ("herder", "centre")
 
     @property
     def min_agents(self) -> int:  # type: ignore[override]
-        return 1 if self.kind == "herder" else 2
+        return 1 if self.kind in ("herder", "centre") else 2
 
     @property
     def interaction_radius(self) -> float:
-        return 0.0 if self.kind == "herder" else float(self.knots[-1])
+        return 0.0 if self.kind in ("herder", "centre") else float(self.knots[-1])
 
     def weight(self, g: Geometry, distance: Any) -> Any:
         """The basis function at ``distance`` (numpy, or casadi for hats and steps)."""
@@ -292,12 +314,14 @@ class KernelColumn(ForceTerm):
             raise NoSymbolicForm(
                 f"the kernel column {self.name!r} (split by bearing) has no symbolic form"
             )
-        if self.kind == "herder":
+        if self.kind in ("herder", "centre"):
             offset = g.herder_offset()
             weight = self.weight(g, g.norm(offset))
             if self.bearing != "all":
                 velocity = g.scene.require("previous_velocity", self.name)
                 weight = weight * self._bearing_mask(g, offset.array, velocity)  # type: ignore[attr-defined]
+            if self.kind == "centre":
+                return g.unit(g.centre() - g.positions, scale=weight)
             return g.unit(offset, scale=weight)
         nb = g.neighbours(self.interaction_radius)
         weight = self.weight(g, nb.distance)
@@ -327,7 +351,7 @@ class Kernel:
 
     Parameters
     ----------
-    kind : {"herder", "neighbours", "alignment"}
+    kind : {"herder", "neighbours", "alignment", "centre"}
         See the module docstring.
     knots : sequence of float
         Strictly increasing distances; the last is the maximum range (the kernel is 0 beyond).
@@ -536,10 +560,14 @@ class KernelRegression(RegressorMixin, BaseEstimator):
 
     Minimises, over the coefficients ``c``,
 
-    ``||y - X c||^2_W / sum(W) + smoothness * sum_k ||D2 c_k||^2 + sparsity * sum_k |c_k|_1``
+    ``||y - X c||^2_W / sum(W) + smoothness * sum_k P(c_k) + sparsity * sum_k |c_k|_1``
 
     where ``c_k`` are one kernel's coefficients (one bearing at a time; for hats the kernel's
-    values at the knots, with the 0 at the maximum range) and ``D2`` takes second differences,
+    values at the knots, with the 0 at the maximum range) and the roughness penalty ``P`` is
+    ``||D2 c_k||^2`` (squared second differences, ``penalty="second_difference"``: a smooth
+    kernel) or ``||D1 c_k||_1`` (the total variation, ``penalty="total_variation"``: a
+    piecewise-constant kernel, whose jumps it keeps; the standard estimator for hard zones, where
+    the squared second differences smear a jump into an overshoot and a tail of the other sign),
     subject to the kernels' sign and monotone constraints on distance ranges
     (:func:`constraint_grid`) and ``c >= 0`` for the typed columns (``nonnegative``). Solved with
     cvxpy and CLARABEL; a failure raises :class:`~forcefit.regressors.SolverError` with the
@@ -552,6 +580,7 @@ class KernelRegression(RegressorMixin, BaseEstimator):
         The names of the columns of ``X`` (a design's ``feature_names``); the kernels' columns
         only by default. Columns that belong to no kernel are typed.
     smoothness : float, default 0.0
+        The strength of the roughness penalty.
     sparsity : float, default 0.0
     signs : mapping, optional
         ``{kernel name: [(low, high, "+" or "-"), ...]}``: the kernel is positive (repulsive)
@@ -563,6 +592,8 @@ class KernelRegression(RegressorMixin, BaseEstimator):
     tol : float, default 1e-9
         CLARABEL's tolerances.
     solver_options : dict, optional
+    penalty : {"second_difference", "total_variation"}, default "second_difference"
+        The roughness penalty (:func:`difference_matrix`).
 
     Attributes
     ----------
@@ -582,6 +613,7 @@ class KernelRegression(RegressorMixin, BaseEstimator):
         nonnegative: bool = True,
         tol: float = 1e-9,
         solver_options: dict | None = None,
+        penalty: str = "second_difference",
     ) -> None:
         self.kernels = kernels
         self.columns = columns
@@ -592,6 +624,7 @@ class KernelRegression(RegressorMixin, BaseEstimator):
         self.nonnegative = nonnegative
         self.tol = tol
         self.solver_options = solver_options
+        self.penalty = penalty
 
     # -- structure --------------------------------------------------------------------------
     def _layout(self) -> tuple[list[Kernel], tuple[str, ...], dict[tuple[str, str], np.ndarray]]:
@@ -618,6 +651,7 @@ class KernelRegression(RegressorMixin, BaseEstimator):
         non_negative_number(self.smoothness, "smoothness")
         non_negative_number(self.sparsity, "sparsity")
         positive_number(self.tol, "tol")
+        one_of(PENALTIES)(self.penalty, "penalty")
 
     # -- fitting ----------------------------------------------------------------------------
     def fit(self, X: Any, y: Any, sample_weight: Any = None) -> KernelRegression:
@@ -691,12 +725,16 @@ class KernelRegression(RegressorMixin, BaseEstimator):
             kernel = by_name[name]
             kernel_columns[cols] = True
             ck = c[cols]
-            if self.smoothness > 0 and kernel.n_basis >= 2:
+            if self.smoothness > 0:
                 # hats and B-splines end at 0 on the maximum range: the penalty sees that 0
-                n = kernel.n_basis + (0 if kernel.basis == "step" else 1)
-                D = np.diff(np.eye(n), 2, axis=0)[:, : kernel.n_basis]
+                D = difference_matrix(kernel, self.penalty)
                 if D.shape[0]:
-                    objective = objective + float(self.smoothness) * cp.sum_squares(D @ ck)
+                    rough = (
+                        cp.sum_squares(D @ ck)
+                        if self.penalty == "second_difference"
+                        else cp.norm1(D @ ck)
+                    )
+                    objective = objective + float(self.smoothness) * rough
             if self.sparsity > 0:
                 objective = objective + float(self.sparsity) * cp.norm1(ck)
             grid = constraint_grid(kernel.knots, kernel.basis)
@@ -735,7 +773,7 @@ class KernelRegression(RegressorMixin, BaseEstimator):
         return self
 
     def _cosine_bounds_and_penalty(self) -> tuple[list[tuple[Any, Any]], FloatArray]:
-        """Bounds of every coefficient and the stacked second-difference rows, for the cosine loss.
+        """Bounds of every coefficient and the stacked penalty rows, for the cosine loss.
 
         Sign constraints become bounds, which needs them on hat or step kernels (whose
         coefficients are the kernel's values at the grid); monotone ranges and sparsity are
@@ -763,9 +801,7 @@ class KernelRegression(RegressorMixin, BaseEstimator):
             for low, high, sign in signs.get(name, []):
                 for j in np.flatnonzero((grid >= low) & (grid <= high)):
                     bounds[cols[j]] = (0.0, None) if sign > 0 else (None, 0.0)
-            n = kernel.n_basis + (0 if kernel.basis == "step" else 1)
-            D = np.diff(np.eye(n), 2, axis=0)[:, : kernel.n_basis]
-            for row in D:
+            for row in difference_matrix(kernel, self.penalty):
                 full = np.zeros(p)
                 full[cols] = row
                 rows.append(full)
@@ -784,7 +820,9 @@ class KernelRegression(RegressorMixin, BaseEstimator):
         """Refine a fitted heading model to maximise the mean cosine ``u . unit(F c)``.
 
         From ``coef_`` (the squared-loss fit), by L-BFGS-B with the reference term's coefficient
-        held at 1, minimising ``-mean cos + smoothness ||D2 c||^2`` within the sign bounds.
+        held at 1, minimising ``-mean cos + smoothness P(c)`` within the sign bounds; the total
+        variation's ``|x|`` is smoothed to ``sqrt(x^2 + eps^2) - eps`` with ``eps = 1e-4`` (a
+        differentiable objective for L-BFGS-B; it differs from ``|x|`` by less than ``eps``).
         ``features`` are every term's 2-vectors (the reference at ``k_ref``), as in a heading
         design.
         """
@@ -798,6 +836,7 @@ class KernelRegression(RegressorMixin, BaseEstimator):
         ux, uy = headings[:, 0], headings[:, 1]
         w = np.full(len(ux), 1.0 / len(ux)) if weights is None else weights / weights.sum()
         lam = float(self.smoothness)
+        total_variation = self.penalty == "total_variation"
 
         def loss(c: np.ndarray) -> tuple[float, np.ndarray]:
             fx, fy = Fx @ c + rx, Fy @ c + ry
@@ -806,8 +845,13 @@ class KernelRegression(RegressorMixin, BaseEstimator):
             scale = w / norm
             gx, gy = (ux - cos * fx / norm) * scale, (uy - cos * fy / norm) * scale
             pc = P @ c
-            value = -float(w @ cos) + lam * float(pc @ pc)
-            grad = -(Fx.T @ gx + Fy.T @ gy) + 2.0 * lam * (P.T @ pc)
+            if total_variation:
+                root = np.sqrt(pc * pc + _TV_EPS**2)
+                rough, drough = float(np.sum(root - _TV_EPS)), pc / root
+            else:
+                rough, drough = float(pc @ pc), 2.0 * pc
+            value = -float(w @ cos) + lam * rough
+            grad = -(Fx.T @ gx + Fy.T @ gy) + lam * (P.T @ drough)
             return value, grad
 
         start = np.array(
@@ -985,8 +1029,8 @@ class KernelFit:
         Fitted on all rows at the chosen smoothness.
     columns : tuple of str
     cv_scores : DataFrame
-        Held-out mean squared error per candidate smoothness (columns ``smoothness``, ``mse``,
-        ``sem``); empty without a choice.
+        Held-out error per candidate penalty and strength (columns ``penalty``, ``smoothness``,
+        ``mse`` or ``directional_error``, ``sem``); empty without a choice.
     bootstrap : dict of (kernel, bearing) -> ndarray of shape (n_bootstrap, n_basis)
     confidence : float
     """
@@ -1000,7 +1044,13 @@ class KernelFit:
 
     @property
     def smoothness(self) -> float:
+        """The chosen strength of the roughness penalty."""
         return float(self.regressor.smoothness)
+
+    @property
+    def penalty(self) -> str:
+        """The chosen roughness penalty (``"second_difference"`` or ``"total_variation"``)."""
+        return str(self.regressor.penalty)
 
     @property
     def typed_coef(self) -> dict[str, float]:
@@ -1163,7 +1213,8 @@ def fit_kernels(
     design: DesignMatrix,
     kernels: Sequence[Kernel],
     *,
-    smoothness: float | Sequence[float] = (1e-4, 1e-3, 1e-2, 1e-1, 1.0),
+    smoothness: float | Sequence[float] | Mapping[str, Any] = (1e-4, 1e-3, 1e-2, 1e-1, 1.0),
+    penalty: str | Sequence[str] = "second_difference",
     sparsity: float = 0.0,
     signs: Mapping[str, Any] | None = None,
     monotone: Mapping[str, Any] | None = None,
@@ -1177,15 +1228,21 @@ def fit_kernels(
     seed: int | np.random.Generator | None = 0,
     tol: float = 1e-9,
 ) -> KernelFit:
-    """Fit kernels to a design, choosing ``smoothness`` by grouped cross-validation.
+    """Fit kernels to a design, choosing the penalty and its strength by grouped cross-validation.
 
     Parameters
     ----------
     design : DesignMatrix
         From :meth:`forcefit.library.ForceLibrary.design` on a :func:`kernel_library`.
     kernels : sequence of Kernel
-    smoothness : float or sequence of float
-        One value, or the candidates (the one of least held-out error is refitted on all rows).
+    smoothness : float, sequence of float, or mapping
+        One value, or the candidates (the one of least held-out error is refitted on all rows);
+        a mapping ``{penalty: strengths}`` gives each penalty its own candidates (a total
+        variation and a squared second difference have different scales).
+    penalty : str or sequence of str, default "second_difference"
+        The roughness penalty (:class:`KernelRegression`), or several: every penalty is tried
+        with every ``smoothness`` and the pair of least held-out error wins. Ignored when
+        ``smoothness`` is a mapping.
     sparsity, signs, monotone, nonnegative, tol
         As for :class:`KernelRegression`.
     loss : {"squared", "cosine"}, default "squared"
@@ -1233,18 +1290,22 @@ def fit_kernels(
     n_bootstrap = non_negative_int(n_bootstrap, "n_bootstrap")
     probability(confidence, "confidence")
 
-    def make(value: float) -> KernelRegression:
+    def make(candidate: tuple[str, float]) -> KernelRegression:
         return KernelRegression(
-            kernels, columns, value, sparsity, signs, monotone, nonnegative, tol
+            kernels,
+            columns,
+            candidate[1],
+            sparsity,
+            signs,
+            monotone,
+            nonnegative,
+            tol,
+            penalty=candidate[0],
         )
 
     X, y = design.X, design.y
-    make(0.0)._check_reach(X, columns)
-    candidates = [smoothness] if np.ndim(smoothness) == 0 else list(smoothness)
-    if not candidates:
-        raise ValueError("smoothness must be a number or a non-empty sequence of numbers")
-    for value in candidates:
-        non_negative_number(value, "smoothness")
+    candidates = _penalty_candidates(smoothness, penalty)
+    make(candidates[0])._check_reach(X, columns)
     groups = design.instance if groups is None else np.asarray(groups)
     if groups.shape != (design.n_rows,):
         raise ValueError(f"groups must have shape ({design.n_rows},), got {groups.shape}")
@@ -1255,9 +1316,9 @@ def fit_kernels(
         total = total + s
 
     def fitted(
-        value: float, stats: _Stats, rows: Any = None, weights: Any = None
+        candidate: tuple[str, float], stats: _Stats, rows: Any = None, weights: Any = None
     ) -> KernelRegression:
-        regressor = make(value)._fit_stats(stats)
+        regressor = make(candidate)._fit_stats(stats)
         if loss == "cosine":
             chosen_rows = slice(None) if rows is None else rows
             regressor._refine_cosine(
@@ -1274,7 +1335,7 @@ def fit_kernels(
         return float(1.0 - np.mean(np.einsum("ra,ra->r", force, design.headings[test]) / norm))
 
     metric = "mse" if loss == "squared" else "directional_error"
-    scores = pd.DataFrame(columns=["smoothness", metric, "sem"])
+    scores = pd.DataFrame(columns=["penalty", "smoothness", metric, "sem"])
     if len(candidates) > 1:
         if isinstance(cv, int | np.integer):
             n_folds = positive_int(cv, "cv")
@@ -1302,10 +1363,17 @@ def fit_kernels(
             if errors.shape[1] > 1
             else np.zeros(len(candidates))
         )
-        scores = pd.DataFrame({"smoothness": candidates, metric: mean, "sem": sem})
-        chosen = float(candidates[int(np.argmin(mean))])
+        scores = pd.DataFrame(
+            {
+                "penalty": [c[0] for c in candidates],
+                "smoothness": [c[1] for c in candidates],
+                metric: mean,
+                "sem": sem,
+            }
+        )
+        chosen = candidates[int(np.argmin(mean))]
     else:
-        chosen = float(candidates[0])
+        chosen = candidates[0]
     regressor = fitted(chosen, total)
     boot: dict[tuple[str, str], list] = {key: [] for key in regressor.kernel_coef_}
     rng = random_generator(seed)
@@ -1335,6 +1403,32 @@ def fit_kernels(
     return KernelFit(kernels, regressor, columns, scores, bootstrap, float(confidence))
 
 
+def _penalty_candidates(smoothness: Any, penalty: Any) -> list[tuple[str, float]]:
+    """The (penalty, strength) pairs that the cross-validation of :func:`fit_kernels` compares."""
+    if isinstance(smoothness, Mapping):
+        spec = dict(smoothness)
+    else:
+        penalties = [penalty] if isinstance(penalty, str) else list(penalty)
+        if not penalties:
+            raise ValueError(
+                f"penalty must be one of {PENALTIES} or a non-empty sequence, got {penalty!r}"
+            )
+        spec = {p: smoothness for p in penalties}
+    candidates = []
+    for name, values in spec.items():
+        one_of(PENALTIES)(name, "penalty")
+        values = [values] if np.ndim(values) == 0 else list(values)
+        if not values:
+            raise ValueError(
+                f"smoothness must be a number or a non-empty sequence of numbers, got {values!r} "
+                f"for the penalty {name!r}"
+            )
+        candidates += [(name, non_negative_number(v, "smoothness")) for v in values]
+    if not candidates:
+        raise ValueError("smoothness must name at least one penalty and strength")
+    return candidates
+
+
 def heldout_rmse(estimator: Any, design: DesignMatrix) -> float:
     """Root-mean-square error of a fitted estimator on a design's rows: ``y - X c``.
 
@@ -1358,6 +1452,7 @@ def heldout_rmse(estimator: Any, design: DesignMatrix) -> float:
 __all__ = [
     "BASES",
     "KINDS",
+    "PENALTIES",
     "Kernel",
     "KernelColumn",
     "KernelFit",
@@ -1366,6 +1461,7 @@ __all__ = [
     "basis_size",
     "check_knots",
     "constraint_grid",
+    "difference_matrix",
     "fit_kernels",
     "heldout_rmse",
     "kernel_library",

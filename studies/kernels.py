@@ -51,7 +51,15 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from forcefit.kernels import Kernel, fit_kernels, heldout_rmse, kernel_library, plot_kernels
+from forcefit.kernels import (
+    BASES,
+    PENALTIES,
+    Kernel,
+    fit_kernels,
+    heldout_rmse,
+    kernel_library,
+    plot_kernels,
+)
 from forcefit.library import harem as harem_library
 from forcefit.library import sheep as sheep_library
 from forcefit.metrics import mean_directional_error
@@ -66,6 +74,7 @@ from studies._common import (
     finish,
     markdown_table,
     non_negative_int,
+    one_of,
     positive_int,
     positive_ints,
     positive_number,
@@ -81,13 +90,17 @@ HAREM_COEFFICIENTS = (1.0, 0.8, 0.5, 0.3, 0.3, 0.15)
 HAREM_RADII = {"repulsion": 4.0, "attraction": 7.0, "herder": 9.0, "synchronisation": 10.0}
 #: dogsim's sheep (FlockParams defaults): r_a, r_s and the weights relative to inertia
 SHEEP_RADII = {"r_a": 2.0, "r_s": 65.0}
-SHEEP_RATIOS = {"repulsion": 2.0 / 0.5, "dog": 1.0 / 0.5}
+SHEEP_RATIOS = {"repulsion": 2.0 / 0.5, "dog": 1.0 / 0.5, "centre": 1.05 / 0.5}
 #: the thresholds of the sheep fits (those of the sheep_recovery study)
 SHEEP_MIN_SPEED = 0.5
 #: zones: a kernel is zero where |f| <= TOLERANCE * max |f| or its band holds 0
 TOLERANCE = 0.1
-#: smoothness candidates of the cross-validation
-SMOOTHNESS = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
+#: the penalties and strengths that the harem's cross-validation compares: the squared second
+#: differences (a smooth kernel) and the total variation (a piecewise-constant one)
+SMOOTHNESS = {
+    "second_difference": (1e-5, 1e-4, 1e-3, 1e-2, 1e-1),
+    "total_variation": (1e-5, 1e-4, 1e-3, 1e-2),
+}
 
 
 @dataclass(frozen=True)
@@ -102,6 +115,8 @@ class KernelsConfig(StudyConfig):
     harem_mares: int = setting(6, check=positive_int, metavar="N", help="mares per harem")
     harem_spacing: float = setting(0.5, check=positive_number, metavar="BL",
                                    help="distance between the harem kernels' knots")
+    basis: str = setting("step", check=one_of(BASES), metavar="BASIS",
+                         help="the kernels' basis (step: piecewise constant, as the true zones)")
     sheep_episodes: int = setting(16, quick=4, check=positive_int, metavar="N",
                                   help="dogsim episodes (every fourth held out)")
     sheep_n: int = setting(25, check=positive_int, metavar="N", help="sheep per episode")
@@ -115,7 +130,8 @@ class KernelsConfig(StudyConfig):
                                      help="largest range of the dog kernel (less where the data end)")
     sheep_smoothness: tuple[float, ...] = setting((1e-5, 1e-4, 1e-3), quick=(1e-4,),
                                                   check=positive_numbers, metavar="W",
-                                                  help="smoothness candidates of the sheep's cross-validation")
+                                                  help="smoothness candidates of the sheep's cross-validation "
+                                                       "(each with both penalties)")
     n_bootstrap: int = setting(40, quick=3, check=non_negative_int,
                                help="bootstrap resamples of the harem's instances")
     sheep_bootstrap: int = setting(10, quick=2, check=non_negative_int,
@@ -172,9 +188,14 @@ def sheep_truth() -> dict[str, Any]:
     def herder(d: float) -> float:
         return SHEEP_RATIOS["dog"] if d < SHEEP_RADII["r_s"] else 0.0
 
+    def centre(d: float) -> float:  # a function of the dog's distance: the threat response
+        return SHEEP_RATIOS["centre"] if d < SHEEP_RADII["r_s"] else 0.0
+
     return {
-        "functions": {"neighbours": neighbours, "herder": herder},
+        "functions": {"neighbours": neighbours, "herder": herder, "centre": centre},
         "zones": {
+            "centre": {"sign_change": None, "vanishes_beyond": SHEEP_RADII["r_s"],
+                       "first_zone_ends": SHEEP_RADII["r_s"]},
             "neighbours": {"sign_change": None, "vanishes_beyond": SHEEP_RADII["r_a"],
                            "first_zone_ends": SHEEP_RADII["r_a"]},
             "herder": {"sign_change": None, "vanishes_beyond": SHEEP_RADII["r_s"],
@@ -184,19 +205,28 @@ def sheep_truth() -> dict[str, Any]:
 
 
 # -- the two data sets ---------------------------------------------------------------------------
-def harem_kernels(spacing: float) -> list[Kernel]:
+def harem_kernels(spacing: float, basis: str = "step") -> list[Kernel]:
     """The harem's kernels: the herder to 16 BL, the neighbours to 12 BL (Lu et al.'s form)."""
     return [
-        Kernel("herder", np.arange(0.0, 16.0 + 1e-9, spacing)),
-        Kernel("neighbours", np.arange(0.0, 12.0 + 1e-9, spacing), normalise="count"),
+        Kernel("herder", np.arange(0.0, 16.0 + 1e-9, spacing), basis=basis),
+        Kernel("neighbours", np.arange(0.0, 12.0 + 1e-9, spacing), basis=basis, normalise="count"),
     ]
 
 
-def sheep_kernels(neighbour_spacing: float, dog_spacing: float, dog_range: float = 100.0) -> list[Kernel]:
-    """The sheep's kernels: the neighbours to 6 m (Strömbom's unit sum), the dog to ``dog_range``."""
+def sheep_kernels(neighbour_spacing: float, dog_spacing: float, dog_range: float = 100.0,
+                  basis: str = "step") -> list[Kernel]:
+    """The sheep's kernels: the neighbours to 6 m (Strömbom's unit sum), the dog to ``dog_range``,
+    and the centre attraction as a function of the dog's distance (to ``dog_range``).
+
+    The centre kernel is the model of what the truth has: a dogsim sheep is attracted to the
+    flock's centre only while the dog is within r_s (beyond, it stands or grazes), so a centre
+    attraction of constant strength is a term the truth lacks past r_s.
+    """
+    dog_knots = np.arange(0.0, dog_range + 1e-9, dog_spacing)
     return [
-        Kernel("neighbours", np.arange(0.0, 6.0 + 1e-9, neighbour_spacing), normalise="unit"),
-        Kernel("herder", np.arange(0.0, dog_range + 1e-9, dog_spacing)),
+        Kernel("neighbours", np.arange(0.0, 6.0 + 1e-9, neighbour_spacing), basis=basis, normalise="unit"),
+        Kernel("herder", dog_knots, basis=basis),
+        Kernel("centre", dog_knots, basis=basis),
     ]
 
 
@@ -251,7 +281,7 @@ def run_harem(config: KernelsConfig) -> dict[str, Any]:
         coefficients=coefficients, radii=HAREM_RADII, zone_width=0.0,
     )
     train, test = _split(data)
-    kernels = harem_kernels(config.harem_spacing)
+    kernels = harem_kernels(config.harem_spacing, config.basis)
     library = kernel_library(kernels, typed=[Inertia(), Synchronisation(HAREM_RADII["synchronisation"]),
                                              CentreAttraction()])
     typed = harem_library(**{k: HAREM_RADII[k] for k in ("repulsion", "attraction", "herder",
@@ -271,7 +301,8 @@ def run_harem(config: KernelsConfig) -> dict[str, Any]:
         part = library.design(data.subset(train[:n]))
         small = fit_kernels(part, kernels, smoothness=SMOOTHNESS, cv=min(4, n), n_bootstrap=0)
         convergence.append({"data": "harem", "instances": n, "error": small.error(truth["functions"]),
-                            "error_vs_all": small.error(limit), "smoothness": small.smoothness})
+                            "error_vs_all": small.error(limit), "penalty": small.penalty,
+                            "smoothness": small.smoothness})
         config.log(f"harem: {n} instances, kernel error {convergence[-1]['error']:.4f}")
     counts = [c["instances"] for c in convergence]
     return {
@@ -284,6 +315,7 @@ def run_harem(config: KernelsConfig) -> dict[str, Any]:
             "convergence_slope": _slope(counts, [c["error"] for c in convergence]),
             "convergence_slope_vs_all": _slope(counts, [c["error_vs_all"] for c in convergence]),
             "convergence": convergence,
+            "penalty": fit.penalty,
             "smoothness": fit.smoothness,
             "cv_scores": fit.cv_scores.to_dict(orient="list"),
             "typed_coefficients_kernel_model": fit.typed_coef,
@@ -313,17 +345,19 @@ def run_sheep(config: KernelsConfig) -> dict[str, Any]:
     data = herding_trajectories(n_sheep=config.sheep_n, n_episodes=config.sheep_episodes,
                                 max_steps=config.sheep_steps, seed=config.seed)
     train, test = _split(data)
-    # the dog kernel ends where the data end: at --sheep-dog-range, or the last knot that the
+    # the dog kernels end where the data end: at --sheep-dog-range, or the last knot that the
     # smallest training set still reaches (a kernel beyond every pair is not identified)
     reach = min(dog_reach(data.subset(train[:n]), SHEEP_MIN_SPEED) for n in (len(train), *config.sheep_counts))
     spacing = config.sheep_dog_spacing
-    dog_range = min(config.sheep_dog_range, spacing * math.floor(reach / spacing - 1e-9))
+    # (one knot short of the reach, so that the last bin of a step basis holds rows too)
+    dog_range = min(config.sheep_dog_range, spacing * (math.floor(reach / spacing - 1e-9) - 1))
     config.log(f"sheep: the dog kernel reaches {dog_range:g} m (the data reach {reach:.1f} m)")
-    kernels = sheep_kernels(config.sheep_neighbour_spacing, spacing, dog_range)
-    library = kernel_library(kernels, typed=[Inertia(), CentreAttraction()])
+    kernels = sheep_kernels(config.sheep_neighbour_spacing, spacing, dog_range, config.basis)
+    library = kernel_library(kernels, typed=[Inertia()])
     options = {"min_speed": SHEEP_MIN_SPEED, "min_displacement": 0.0}
     design = library.design(data.subset(train), "heading", **options)
-    fit = fit_kernels(design, kernels, smoothness=config.sheep_smoothness, loss="cosine", library=library, cv=min(4, len(train)),
+    fit = fit_kernels(design, kernels, smoothness=config.sheep_smoothness, penalty=PENALTIES, loss="cosine",
+                      library=library, cv=min(4, len(train)),
                       n_bootstrap=config.sheep_bootstrap, seed=config.seed)
     held = library.design(data.subset(test), "heading", **options)
     typed = ForceModel(library=sheep_library(**SHEEP_RADII), target="heading", grouping="pooled",
@@ -343,10 +377,11 @@ def run_sheep(config: KernelsConfig) -> dict[str, Any]:
     convergence = []
     for n in config.sheep_counts:
         part = library.design(data.subset(train[:n]), "heading", **options)
-        small = fit_kernels(part, kernels, smoothness=fit.smoothness, loss="cosine", library=library,
-                            n_bootstrap=0)
+        small = fit_kernels(part, kernels, smoothness=fit.smoothness, penalty=fit.penalty, loss="cosine",
+                            library=library, n_bootstrap=0)
         convergence.append({"data": "sheep", "instances": n, "error": small.error(truth["functions"]),
-                            "error_vs_all": small.error(limit), "smoothness": small.smoothness})
+                            "error_vs_all": small.error(limit), "penalty": small.penalty,
+                            "smoothness": small.smoothness})
         config.log(f"sheep: {n} episodes, kernel error {convergence[-1]['error']:.4f}")
     counts = [c["instances"] for c in convergence]
     return {
@@ -362,6 +397,7 @@ def run_sheep(config: KernelsConfig) -> dict[str, Any]:
             "convergence_slope": _slope(counts, [c["error"] for c in convergence]),
             "convergence_slope_vs_all": _slope(counts, [c["error_vs_all"] for c in convergence]),
             "convergence": convergence,
+            "penalty": fit.penalty,
             "smoothness": fit.smoothness,
             "cv_scores": fit.cv_scores.to_dict(orient="list"),
             "typed_coefficients_kernel_model": fit.typed_coef,
@@ -377,8 +413,9 @@ def run_sheep(config: KernelsConfig) -> dict[str, Any]:
 # -- figures and report ------------------------------------------------------------------------
 def kernels_figure(part: dict[str, Any], title: str) -> Figure:
     """Each kernel of a data set against its truth, with its bootstrap band."""
-    figure = Figure(figsize=(9, 3.4))
-    axes = figure.subplots(1, 2)
+    n = len(part["fit"].kernels)
+    figure = Figure(figsize=(4.5 * n, 3.4))
+    axes = figure.subplots(1, n)
     plot_kernels(part["fit"].table(400), truth=part["truth"]["functions"], ax=axes)
     figure.suptitle(title, fontsize=10)
     figure.tight_layout()
@@ -425,7 +462,7 @@ def _report(summary: dict[str, Any], figures: dict[str, str]) -> str:
             "",
             f"Held-out RMSE: kernel model {part['heldout_rmse_kernel']:.4f}, typed model with the "
             f"true radii {part['heldout_rmse_typed']:.4f} (ratio {part['rmse_ratio']:.3f}); "
-            f"smoothness chosen {part['smoothness']:g}; kernel error against the truth "
+            f"penalty chosen {part['penalty']} of strength {part['smoothness']:g}; kernel error against the truth "
             f"{part['kernel_error']:.4f}; its slope against the training instances on log-log axes "
             f"{_fmt(part['convergence_slope'])} (against the all-data fit "
             f"{_fmt(part['convergence_slope_vs_all'])}).",

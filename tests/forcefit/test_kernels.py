@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from forcefit.kernels import (
+    PENALTIES,
     Kernel,
     KernelRegression,
     basis_matrix,
@@ -14,6 +15,7 @@ from forcefit.kernels import (
     kernel_library,
     kernel_zones,
 )
+from forcefit.library import ForceLibrary
 from forcefit.library import harem as harem_library
 from forcefit.library import sheep as sheep_library
 from forcefit.synthetic import harem
@@ -156,10 +158,104 @@ def test_the_cosine_loss_keeps_its_sign_bounds_and_needs_a_heading_design(mares)
     library = kernel_library([kernel], typed=[Inertia(), CentreAttraction()])
     design = library.design(data, "heading")
     signs = {"neighbours": [(0, 3, "+"), (5, 8, "-")]}
-    fit = fit_kernels(design, [kernel], smoothness=1e-3, signs=signs, loss="cosine", library=library, n_bootstrap=0)
+    fit = fit_kernels(
+        design,
+        [kernel],
+        smoothness=1e-3,
+        signs=signs,
+        loss="cosine",
+        library=library,
+        n_bootstrap=0,
+    )
     assert fit.regressor.loss_ == "cosine"
     values = fit.regressor.kernel_coef_[("neighbours", "all")]  # hats: the values at the knots
     assert (values[:4] >= 0).all() and (values[5:] <= 0).all()
     assert fit.typed_coef["centre_attraction"] >= 0
     with pytest.raises(ValueError, match="loss='cosine' needs a heading design"):
         fit_kernels(library.design(data), [kernel], smoothness=1.0, loss="cosine", library=library)
+
+
+def _planted_step(basis, edge=4.3, n=3000, seed=0):
+    """A herder kernel of 1 within ``edge`` and 0 beyond, observed through its columns, with noise."""
+    rng = np.random.default_rng(seed)
+    kernel = Kernel("herder", np.arange(0.0, 8.0 + 1e-9, 0.5), basis=basis)
+    d = rng.uniform(0.0, 8.0, n)
+    side = rng.choice([-1.0, 1.0], n)  # the sign of the feature (one axis of unit(x_i - H))
+    X = basis_matrix(d, kernel.knots, basis) * side[:, None]
+    y = side * np.where(d < edge, 1.0, 0.0) + rng.normal(0.0, 0.3, n)
+    return kernel, X, y, edge
+
+
+@pytest.mark.parametrize("basis", ["hat", "step"])
+def test_total_variation_recovers_a_hard_edge_within_one_knot_without_ringing(basis):
+    kernel, X, y, edge = _planted_step(basis)
+    signs = {"herder": [(0.0, 4.0, "+")]}
+    grid = np.linspace(0.0, 7.999, 400)
+    tails = {}
+    for penalty in ("total_variation", "second_difference"):
+        reg = KernelRegression([kernel], smoothness=1e-3, penalty=penalty, signs=signs).fit(X, y)
+        f = kernel.evaluate(reg.kernel_coef_[("herder", "all")], grid)
+        assert (f[grid <= 4.0] >= -1e-7).all()  # the sign constraint holds
+        tails[penalty] = np.abs(f[grid > edge + 0.5]).max()
+        if penalty == "total_variation":
+            zones = kernel_zones(grid, f, 0.1)
+            assert abs(zones["vanishes_beyond"] - edge) <= 0.5
+    # past the edge, the total variation leaves less of a tail than the squared second differences
+    assert tails["total_variation"] < tails["second_difference"]
+
+
+def test_fit_kernels_chooses_the_penalty_and_its_strength_by_cross_validation(mares):
+    data, _ = mares
+    kernel = Kernel("neighbours", np.arange(0, 9.0, 1.0), basis="step")
+    design = kernel_library([kernel], typed=[Inertia()]).design(data)
+    fit = fit_kernels(
+        design,
+        [kernel],
+        smoothness={"second_difference": [1e-3], "total_variation": [1e-4, 1e-3]},
+        cv=3,
+        n_bootstrap=0,
+    )
+    assert list(fit.cv_scores["penalty"]) == ["second_difference"] + ["total_variation"] * 2
+    best = fit.cv_scores.loc[fit.cv_scores["mse"].idxmin()]
+    assert (fit.penalty, fit.smoothness) == (best["penalty"], best["smoothness"])
+    both = fit_kernels(design, [kernel], smoothness=[1e-3], penalty=PENALTIES, cv=3, n_bootstrap=0)
+    assert list(both.cv_scores["penalty"]) == list(PENALTIES)
+    with pytest.raises(ValueError, match="penalty must be one of"):
+        fit_kernels(design, [kernel], smoothness=1e-3, penalty="lasso", n_bootstrap=0)
+    with pytest.raises(ValueError, match="penalty must be one of"):
+        KernelRegression([kernel], design.feature_names, penalty="l2").fit(design.X, design.y)
+
+
+def test_the_cosine_loss_takes_the_total_variation_and_keeps_its_bounds(mares):
+    data, _ = mares
+    kernel = Kernel("neighbours", np.arange(0, 9.0, 1.0), basis="step")
+    library = kernel_library([kernel], typed=[Inertia()])
+    design = library.design(data, "heading")
+    signs = {"neighbours": [(0, 3, "+"), (5, 8, "-")]}
+    fit = fit_kernels(
+        design,
+        [kernel],
+        smoothness=1e-3,
+        penalty="total_variation",
+        signs=signs,
+        loss="cosine",
+        library=library,
+        n_bootstrap=0,
+    )
+    values = fit.regressor.kernel_coef_[("neighbours", "all")]
+    assert fit.penalty == "total_variation" and fit.regressor.loss_ == "cosine"
+    assert (values[:4] >= 0).all() and (values[5:] <= 0).all()
+
+
+def test_a_centre_kernel_is_the_centre_attraction_weighted_by_the_herder_distance():
+    rng = np.random.default_rng(1)
+    positions = rng.uniform(0, 20, (4, 6, 2))
+    herder = rng.uniform(-40, 30, (4, 2))
+    scene = Scene(positions, rng.normal(size=(4, 6, 2)), herder=herder)
+    kernel = Kernel("centre", [0, 30, 90], basis="step")
+    features = kernel_library([kernel]).compute(scene)  # (batch, agent, xy, column)
+    unit = ForceLibrary([CentreAttraction()]).compute(scene)[..., 0]
+    distance = np.linalg.norm(positions - herder[:, None, :], axis=-1)
+    assert np.allclose(features[..., 0], unit * (distance < 30)[..., None])
+    assert np.allclose(features[..., 1], unit * ((distance >= 30) & (distance < 90))[..., None])
+    assert kernel.terms[0].requires_herder

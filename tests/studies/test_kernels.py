@@ -22,9 +22,12 @@ def tiny(tmp_path_factory):
 
 def test_the_summary_holds_every_kernel_true_and_recovered_and_the_errors(tiny):
     summary = json.loads((tiny.out / "summary.json").read_text())
+    kinds = {"harem": {"neighbours", "herder"}, "sheep": {"neighbours", "herder", "centre"}}
     for name in ("harem", "sheep"):
         part = summary[name]
-        assert set(part["kernels"]) == {"neighbours", "herder"}
+        assert set(part["kernels"]) == kinds[name]
+        assert part["penalty"] in ("second_difference", "total_variation")
+        assert set(part["cv_scores"]["penalty"]) == {"second_difference", "total_variation"}
         for zone in part["kernels"].values():
             for side in ("true", "recovered"):
                 assert {"sign_change", "vanishes_beyond"} <= set(zone[side])
