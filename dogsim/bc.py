@@ -74,11 +74,12 @@ _DTYPES = {"float32": np.float32, "float64": np.float64}
 LR_SCHEDULES = ("constant", "linear")
 
 #: the training of :class:`BCPolicy` when ``max_iter``, ``learning_rate_init`` or ``lr_schedule``
-#: is None, per encoding: the thesis encoding trains 40 epochs with Adam's step falling linearly
-#: from 2e-3 (half the epochs of its earlier 80 at a constant 1e-3; ``python -m
-#: studies.performance bc`` measures both in one run), the relative one 20 at a constant 1e-3
+#: is None, per encoding: the thesis encoding 80 epochs, the relative one 20, both at a constant
+#: step of 1e-3. (Shorter trainings of the thesis encoding, 40 epochs with the step falling
+#: linearly from 2e-3, or 25 from 3e-3, or early stopping on held-out episodes, herded worse;
+#: the measurements are on ``docs/studies/performance.md``.)
 DEFAULT_TRAINING: dict[str, dict[str, Any]] = {
-    "thesis": {"epochs": 40, "learning_rate_init": 2e-3, "lr_schedule": "linear"},
+    "thesis": {"epochs": 80, "learning_rate_init": 1e-3, "lr_schedule": "constant"},
     "relative": {"epochs": 20, "learning_rate_init": 1e-3, "lr_schedule": "constant"},
 }
 #: training epochs when ``max_iter`` is None, per encoding (see :class:`BCPolicy`)
@@ -153,14 +154,13 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
     batch_size : int, default 200
         Minibatch size (at most the number of training samples).
     learning_rate_init : float or None, default None
-        Adam's step size; None: the encoding's :data:`DEFAULT_TRAINING` (2e-3 for ``"thesis"``,
-        1e-3 for ``"relative"``).
+        Adam's step size; None: the encoding's :data:`DEFAULT_TRAINING` (1e-3 for both).
     lr_schedule : {"constant", "linear"} or None, default None
         Adam's step size over the epochs of one :meth:`fit`: ``learning_rate_init`` throughout,
         or falling linearly from it, ``learning_rate_init * (1 - e / E)`` in epoch e of E; None:
-        the encoding's (linear for ``"thesis"``, constant for ``"relative"``).
+        the encoding's (constant for both).
     max_iter : int or None, default None
-        Epochs (passes over the data); None: :data:`DEFAULT_EPOCHS` of the encoding, 40 for
+        Epochs (passes over the data); None: :data:`DEFAULT_EPOCHS` of the encoding, 80 for
         ``"thesis"`` and 20 for ``"relative"`` (the thesis's absolute coordinates are slower to
         learn; the success rates that chose these numbers are in
         ``docs/studies/bc_learning_curve.md`` and ``docs/studies/performance.md``).
@@ -699,7 +699,7 @@ def training_epochs(
     >>> training_epochs(5, "relative"), training_epochs(5, "relative", schedule="equal_updates")
     (20, 160)
     >>> training_epochs(125, "thesis", schedule="equal_updates")
-    40
+    80
     """
     n_demos = positive_int(n_demos, "n_demos")
     reference_demos = positive_int(reference_demos, "reference_demos")

@@ -187,7 +187,7 @@ def _configure_train(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--epochs", type=_positive_int, default=None,
-        help="training epochs on the demonstrations (default: 40 for the thesis encoding with a falling step, 20 for the relative; dogsim.bc.DEFAULT_TRAINING)",
+        help="training epochs on the demonstrations (default: 80 for the thesis encoding, 20 for the relative; dogsim.bc.DEFAULT_TRAINING)",
     )
     parser.add_argument(
         "--stopped", choices=STOPPED_CHOICES, default="keep",

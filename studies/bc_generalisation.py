@@ -8,7 +8,7 @@
         [--quiet]
 
 Policy kinds, each a :class:`dogsim.bc.CloningRecipe`. ``bc-<encoding>``: plain behavioural
-cloning, :data:`dogsim.bc.DEFAULT_EPOCHS` epochs (40 for the thesis encoding, 20 for the relative
+cloning, :data:`dogsim.bc.DEFAULT_EPOCHS` epochs (80 for the thesis encoding, 20 for the relative
 one) on 125 demonstrations of the heuristic dog (episodes 0..124 of the training seed);
 ``dagger-<encoding>``: that policy, then DAgger (:func:`dogsim.bc.dagger`): 4 rounds in which it
 drives 40 episodes (later episodes of the training seed), the heuristic labels the states it
@@ -158,7 +158,7 @@ class GeneralisationConfig(StudyConfig):
     max_steps: int = dog_setting("max_steps")
     epochs: int | None = setting(None, quick=1, check=optional(positive_int),
                                  help="epochs of plain cloning (default: dogsim.bc.default_epochs of each encoding, "
-                                      "40 thesis, 20 relative)")
+                                      "80 thesis, 20 relative)")
     hidden_layer_sizes: tuple[int, ...] = dog_setting("hidden_layer_sizes")
     dagger_rounds: int = setting(4, quick=1, check=positive_int, help="DAgger rounds")
     dagger_episodes: int = dog_setting("dagger_episodes", quick=2)
@@ -432,7 +432,7 @@ def targets_table(config: GeneralisationConfig, roles: dict[str, Any], table: pd
 def _markdown(config: GeneralisationConfig, roles: dict[str, Any], table: pd.DataFrame, comparison: pd.DataFrame,
               targets: dict[str, dict[str, Any]], heuristic: dict[int, dict[str, Any]]) -> str:
     reference = roles["reference_sheep"]
-    epochs = "the default training per encoding (thesis 40 epochs with a falling step, relative 20; dogsim.bc.DEFAULT_TRAINING)" if config.epochs is None else config.epochs
+    epochs = "the default epochs per encoding (thesis 80, relative 20)" if config.epochs is None else config.epochs
     lines = [
         "# Generalisation of the cloned dog to other flock sizes (thesis 3.4.1-3.4.2)",
         "",

@@ -192,7 +192,7 @@ class LearningCurveConfig(StudyConfig):
                                          help="what the policies observe (dogsim.encodings)")
     epochs: int | None = setting(None, quick=2, check=optional(positive_int),
                                  help="epochs E of plain cloning at t >= reference_demos (default: "
-                                      "dogsim.bc.default_epochs of each encoding, 40 thesis, 20 relative)")
+                                      "dogsim.bc.default_epochs of each encoding, 80 thesis, 20 relative)")
     reference_demos: int = setting(40, quick=4, metavar="T", check=positive_int,
                                    help="below this many demonstrations the equal_updates schedule trains "
                                         "ceil(E * reference_demos / t) epochs")

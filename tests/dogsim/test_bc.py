@@ -86,7 +86,7 @@ def test_the_default_network_is_the_thesis_one():
         np.random.default_rng(0).normal(size=(30, 10)), np.arange(30) % 8
     ).pipeline_["mlp"]
     assert network.hidden_layer_sizes == (256, 256, 64)
-    assert (network.activation, network.solver, network.learning_rate_init) == ("relu", "adam", 2e-3)
+    assert (network.activation, network.solver, network.learning_rate_init) == ("relu", "adam", 1e-3)
 
 
 def test_act_chooses_for_all_episodes_in_one_call(policy, monkeypatch):
@@ -223,7 +223,7 @@ def test_the_default_epochs_depend_on_the_encoding():
     from dogsim.bc import DEFAULT_EPOCHS, default_epochs
 
     assert BCPolicy().get_params()["max_iter"] is None
-    assert default_epochs("thesis") == DEFAULT_EPOCHS["thesis"] == 40
+    assert default_epochs("thesis") == DEFAULT_EPOCHS["thesis"] == 80
     assert default_epochs("relative") == DEFAULT_EPOCHS["relative"] == 20
     demos = collect_demonstrations(n_sheep=5, n_episodes=1, seed=0, max_steps=10, encoding="relative")
     policy = BCPolicy(encoding="relative", hidden_layer_sizes=(8,), random_state=0).fit(demos)
@@ -322,11 +322,11 @@ def test_dogsim_train_takes_a_curriculum(tmp_path, capsys):
     assert [s["n_sheep"] for s in summary["curriculum"]] == [4, 6] and summary["epochs"] == 2
 
 
-def test_the_thesis_encoding_trains_with_a_falling_step_and_the_relative_with_a_constant_one(demos):
+def test_a_linear_schedule_lowers_the_step_epoch_by_epoch_and_the_default_keeps_it(demos):
     from dogsim.bc import DEFAULT_TRAINING
 
-    assert DEFAULT_TRAINING["thesis"]["lr_schedule"] == "linear"
-    policy = BCPolicy(max_iter=4, random_state=0).fit(demos)
+    assert DEFAULT_TRAINING["thesis"]["lr_schedule"] == "constant"
+    policy = BCPolicy(max_iter=4, random_state=0, learning_rate_init=2e-3, lr_schedule="linear").fit(demos)
     # after epoch e of 4 (0-based) began, Adam's step was 2e-3 * (1 - e / 4): the last one 5e-4
     assert policy.pipeline_["mlp"]._optimizer.learning_rate_init == pytest.approx(5e-4)
     steady = BCPolicy(encoding="relative", max_iter=3, random_state=0).fit(

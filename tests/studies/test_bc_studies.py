@@ -120,8 +120,8 @@ def test_bad_settings_are_refused_by_name():
         GeneralisationConfig(seed=3, eval_seed=3).effective()
     default = LearningCurveConfig()
     assert default.epochs_for(5, "relative") == 160 and default.epochs_for(125, "relative") == 20
-    assert default.epochs_for(125, "thesis") == 40 and LearningCurveConfig(epochs=10).epochs_for(20, "thesis") == 20
-    assert default.epochs_for(5, "thesis", "fixed") == 40
+    assert default.epochs_for(125, "thesis") == 80 and LearningCurveConfig(epochs=10).epochs_for(20, "thesis") == 20
+    assert default.epochs_for(5, "thesis", "fixed") == 80
     with pytest.raises(ValueError, match="schedule must be one of"):
         default.epochs_for(5, "thesis", "adaptive")
 
