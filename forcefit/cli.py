@@ -38,6 +38,7 @@ from forcefit.regressors import (
     NonNegativeLeastSquares,
     NonNegativeRidge,
 )
+from forcefit.herding import Chase, Collect, Drive
 from forcefit.terms import BUILTIN_TERMS
 from forcefit.validation import number
 
@@ -261,7 +262,7 @@ def _delay_range(text: str) -> tuple[int, int]:
 
 def cmd_terms(args: argparse.Namespace) -> int:
     rows = []
-    for cls in BUILTIN_TERMS.values():
+    for cls in (*BUILTIN_TERMS.values(), Collect, Drive, Chase):
         term = cls()
         info = term.describe()
         rows.append(info)
