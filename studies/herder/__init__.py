@@ -26,7 +26,7 @@ Four parts, each on data whose truth is known:
    (held out from the fit), beside the heuristic on the same episodes and a behavioural-cloning
    policy of chapter 3 (:class:`dogsim.bc.BCPolicy`, 256-256-64, trained here on ``--bc-demos``
    heuristic demonstrations with 25 sheep, the thesis's setup, thesis encoding).
-4. **Reaction delays** (:mod:`studies.herder.delays`, when present).
+4. **Reaction delays** (:mod:`studies.herder.delays`).
 
 Every herder is fitted with two libraries: *full*, the preset (with the herder's
 :class:`~forcefit.terms.Inertia`), and *steering*, the same without inertia. Neither generator
@@ -81,6 +81,7 @@ from studies._common import (
     setting,
     start,
 )
+from studies.herder import delays as delays_section
 
 #: the flock sizes of the issue (the thesis's generalisation sizes, with 10 for 5)
 SIZES = (10, 25, 50, 100, 150)
@@ -342,15 +343,6 @@ def success_figure(table: pd.DataFrame) -> Figure:
 # -- the run ---------------------------------------------------------------------------------------
 
 
-def _delays(out: Path, quick: bool, n_jobs: int, progress: Progress) -> dict[str, Any] | None:
-    """The delays section (studies.herder.delays), when it exists."""
-    try:
-        from studies.herder import delays
-    except ImportError:  # the delays section lands separately
-        return None
-    return delays.run(out, quick, n_jobs, progress)
-
-
 def _public(row: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in row.items() if k not in ("coefficients", "episode", "_library")}
 
@@ -416,7 +408,7 @@ def run(config: HerderConfig | None = None) -> Result:
     figures["success"] = out / "success.png"
     success_figure(success).savefig(figures["success"], dpi=120)
 
-    delays = _delays(out, config.quick, config.n_jobs, progress)
+    delays = delays_section.run(out, config.quick, config.n_jobs, progress)
     main_stallion = [r for r in stallion_rows if r["library"] == "steering"]
     full_stallion = [r for r in stallion_rows if r["library"] == "full"]
     default = main_stallion[0]
@@ -457,15 +449,14 @@ def run(config: HerderConfig | None = None) -> Result:
             "full": {"seeds": [_public(r) for r in full_stallion], **errors(full_stallion)},
             "no_goal": _public(no_goal),
         },
-        "delays": None if delays is None else delays["summary"],
+        "delays": delays["summary"],
         "bc_policy": (
             f"BCPolicy (256-256-64, thesis encoding) trained in this run on {config.bc_demos} heuristic "
             f"demonstration episodes with 25 sheep (seed {config.seed}), "
             f"{'default' if config.bc_epochs is None else config.bc_epochs} epochs"
         ),
     }
-    report = _markdown(config, dog, exponents, stallion, success, figures, summary,
-                       None if delays is None else delays["markdown"])
+    report = _markdown(config, dog, exponents, stallion, success, figures, summary, delays["markdown"])
     seconds = clock()
     tables = {"dog": dog, "stallion": stallion, "success": success}
     return finish(Result(config, out, tables, figures, seconds=seconds), summary, report,
@@ -474,7 +465,7 @@ def run(config: HerderConfig | None = None) -> Result:
 
 def _markdown(config: HerderConfig, dog: pd.DataFrame, exponents: dict[str, tuple[float, float]],
               stallion: pd.DataFrame, success: pd.DataFrame, figures: dict[str, Path], summary: dict[str, Any],
-              delays: str | None) -> str:
+              delays: str) -> str:
     shown = dog[["n_sheep", "library", "threshold", "threshold_expected", "threshold_error", "phase_agreement",
                  "collect_offset", "collect_offset_expected", "drive_offset", "drive_offset_expected"]]
     lines = [
@@ -522,8 +513,7 @@ def _markdown(config: HerderConfig, dog: pd.DataFrame, exponents: dict[str, tupl
         markdown_table(STRATEGIES),
         "",
     ]
-    if delays is not None:
-        lines += ["## Reaction delays", "", delays, ""]
+    lines += ["## Reaction delays", "", delays, ""]
     return "\n".join(lines)
 
 
