@@ -82,6 +82,7 @@ nav:
           - forcefit.splitters: api/forcefit/splitters.md
           - forcefit.search: api/forcefit/search.md
           - forcefit.delays: api/forcefit/delays.md
+          - forcefit.forecast: api/forcefit/forecast.md
           - forcefit.nonlinear: api/forcefit/nonlinear.md
           - forcefit.synthetic: api/forcefit/synthetic.md
           - forcefit.datasets: api/forcefit/datasets.md

@@ -48,11 +48,13 @@ _PUBLIC: dict[str, str] = {
     "forcefit.selection": "ablation bootstrap_coefficients compare_libraries cross_validate_model "
     "grid_search in_sample_criteria model_scorer",
     "forcefit.splitters": "ContiguousBlocks contiguous_blocks block_edges",
+    "forcefit.forecast": "Forecast forecast_headings heading_errors turn_accuracy turn_labels "
+    "wrap_angle horizon_frames",
     "forcefit.search": "RadiusSearch BlockDesigns nested_cross_validation held_out_errors",
     "forcefit.delays": "estimate_delays DelayFit delayable_terms with_delays",
     "forcefit.nonlinear": "fit_radii RadiiFit radii_profile library_radii with_radii "
     "match_trajectories TrajectoryMatch window_rmse rollout_errors fit_herder HerderFit herder_phases "
-    "threshold_exponent",
+    "threshold_exponent residual_correlation_time",
     "forcefit.preprocess": "lowpass residual_cutoff fill_gaps complete_pieces correct_drift "
     "to_body_lengths moving_mask",
     "forcefit.datasets": "load_harem zebrafish_path",
@@ -66,6 +68,7 @@ _SUBMODULES = (
     "data",
     "datasets",
     "delays",
+    "forecast",
     "geometry",
     "herding",
     "kernels",

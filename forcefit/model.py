@@ -738,6 +738,75 @@ class ForceModel(BaseEstimator):
             ok = np.isfinite(speed)
             count = ok.sum(axis=0)
             mean_speed[r, :n] = np.where(count > 0, np.where(ok, speed, 0).sum(axis=0) / np.maximum(count, 1), 0.0)
+        sim_pos, sim_vel = self._roll(pos, vel, herder, coef, rolled, fps, threshold, mean_speed)
+        out = []
+        for b, traj in enumerate(trajs):
+            f = np.asarray(traj.followers)
+            n, T = len(f), traj.n_frames
+            observed = traj.positions[:, f]
+            observed_velocity = traj.velocities()[:, f]
+            simulated = observed.copy()
+            simulated_velocity = observed_velocity.copy()
+            was_rolled = np.zeros(n, dtype=bool)
+            for r, (bb, which) in enumerate(rows):
+                if bb != b:
+                    continue
+                w = which[:n]
+                simulated[:, w] = sim_pos[r, :T, :n][:, w]
+                simulated_velocity[:, w] = sim_vel[r, :T, :n][:, w]
+                was_rolled |= w
+            out.append(
+                Rollout(
+                    instance=traj.instance,
+                    ids=tuple(traj.ids[k] for k in f),
+                    times=np.arange(T) / traj.fps,
+                    observed=observed.copy(),
+                    simulated=simulated,
+                    observed_velocity=observed_velocity,
+                    simulated_velocity=simulated_velocity,
+                    rolled=was_rolled,
+                    moving=moving_masks[b][0],
+                    herder=None if traj.herder is None else traj.positions[:, traj.herder].copy(),
+                )
+            )
+        return out
+
+    def _roll(
+        self,
+        pos: FloatArray,
+        vel: FloatArray,
+        herder: FloatArray | None,
+        coef: FloatArray,
+        rolled: np.ndarray,
+        fps: FloatArray,
+        threshold: FloatArray,
+        mean_speed: FloatArray,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Roll a batch forward: the stepping of :meth:`simulate` (and of
+        :func:`forcefit.forecast.forecast_headings`).
+
+        Row ``r`` of the batch is a copy of an instance whose agents ``rolled[r]`` move by the
+        model from the positions of frames 0 and 1 on while the others replay the data.
+
+        Parameters
+        ----------
+        pos, vel : ndarray of shape (n_rows, n_frames, n_agents, 2)
+            Observed positions and forward-difference velocities (NaN padded); ``pos`` is
+            overwritten with the simulated positions.
+        herder : ndarray of shape (n_rows, n_frames, 2) or None
+        coef : ndarray of shape (n_rows, n_agents, n_terms)
+        rolled : ndarray of bool, shape (n_rows, n_agents)
+        fps, threshold : ndarray of shape (n_rows,)
+            Frame rate and moving threshold (speed) of every row.
+        mean_speed : ndarray of shape (n_rows, n_agents)
+            The speed of the heading target where the observed one is missing.
+
+        Returns
+        -------
+        sim_pos, sim_vel : ndarray of shape (n_rows, n_frames, n_agents, 2)
+            ``sim_vel`` NaN at the last frame.
+        """
+        n_rows, t_max = pos.shape[:2]
         observed_pos = pos.copy()
         observed_vel = vel
         sim_pos = pos  # rolled followers are overwritten from frame 2 on
@@ -775,37 +844,7 @@ class ForceModel(BaseEstimator):
             nxt = current + v / fps[:, None, None]
             sim_pos[:, t + 1] = np.where(roll3, nxt, observed_pos[:, t + 1])
         sim_vel[:, t_max - 1] = np.nan
-        out = []
-        for b, traj in enumerate(trajs):
-            f = np.asarray(traj.followers)
-            n, T = len(f), traj.n_frames
-            observed = traj.positions[:, f]
-            observed_velocity = traj.velocities()[:, f]
-            simulated = observed.copy()
-            simulated_velocity = observed_velocity.copy()
-            was_rolled = np.zeros(n, dtype=bool)
-            for r, (bb, which) in enumerate(rows):
-                if bb != b:
-                    continue
-                w = which[:n]
-                simulated[:, w] = sim_pos[r, :T, :n][:, w]
-                simulated_velocity[:, w] = sim_vel[r, :T, :n][:, w]
-                was_rolled |= w
-            out.append(
-                Rollout(
-                    instance=traj.instance,
-                    ids=tuple(traj.ids[k] for k in f),
-                    times=np.arange(T) / traj.fps,
-                    observed=observed.copy(),
-                    simulated=simulated,
-                    observed_velocity=observed_velocity,
-                    simulated_velocity=simulated_velocity,
-                    rolled=was_rolled,
-                    moving=moving_masks[b][0],
-                    herder=None if traj.herder is None else traj.positions[:, traj.herder].copy(),
-                )
-            )
-        return out
+        return sim_pos, sim_vel
 
     # -- display ---------------------------------------------------------------------------------
     def equations(self, precision: int = 3) -> list[str]:

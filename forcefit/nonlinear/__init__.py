@@ -6,7 +6,8 @@ velocities. This package removes both limits, with the terms' own formulas
 (:mod:`forcefit.nonlinear.symbolic`):
 
 - :mod:`forcefit.nonlinear.radii`: :func:`fit_radii` (velocity matching with the radii free),
-  :func:`radii_profile`, :func:`radii_design`, :func:`library_radii`, :func:`with_radii`;
+  :func:`radii_profile`, :func:`radii_design`, :func:`library_radii`, :func:`with_radii`,
+  :func:`residual_correlation_time` (of the profile intervals);
 - :mod:`forcefit.nonlinear.herder`: :func:`fit_herder` (a herder's switch threshold and
   offsets with its coefficients), :func:`herder_phases`, :func:`threshold_exponent`;
 - :mod:`forcefit.nonlinear.matching`: :func:`match_trajectories` (multiple shooting from a
@@ -32,6 +33,7 @@ from forcefit.nonlinear.radii import (
     library_radii,
     radii_design,
     radii_profile,
+    residual_correlation_time,
     with_radii,
 )
 from forcefit.nonlinear.symbolic import DEFAULT_BOUNDS
@@ -49,6 +51,7 @@ __all__ = [
     "match_trajectories",
     "radii_design",
     "radii_profile",
+    "residual_correlation_time",
     "rollout_errors",
     "rollout_features",
     "threshold_exponent",

@@ -33,7 +33,13 @@ Starts
     The objective has local optima. Each start is first moved by ``scan`` sweeps of
     one-dimensional grid scans of the profile objective (the coefficients re-fitted by NNLS at
     every grid point) before IPOPT refines radii and coefficients together; each start's
-    coefficients begin at the NNLS solution for its radii.
+    coefficients begin at the NNLS solution for its radii. After the starts, profile sweeps
+    through the best optimum restart IPOPT from any profile point that is lower, until none is
+    (a weak term otherwise leaves IPOPT on a plateau).
+Intervals
+    Every fitted radius gets a profile interval (an F threshold on the RSS with the residuals'
+    correlation time counted) and a flag when its profile does not rise on both sides (the
+    data do not identify it); the rule is in :func:`fit_radii`'s notes.
 """
 
 from __future__ import annotations
@@ -72,6 +78,7 @@ from forcefit.validation import (
     integer,
     is_integer,
     non_negative_number,
+    number,
     positive_int,
     positive_number,
     random_generator,
@@ -322,31 +329,57 @@ class _VelocityProblem:
         r = np.asarray(radii, dtype=float).copy()
         X = self.design(r)
         best = self.nnls_design(X)[2]
-        pairs = [(self.names.index(i), self.names.index(o)) for i, o in self.ordered()]
         for k, name in enumerate(self.names):
-            low, high = bounds[name]
-            grid = np.arange(low, high + 0.5 * step, step)
-            grid = np.unique(np.clip(np.append(grid, r[k]), low, high))
-            cols = self.columns_of(name)
-            fn = self.column_function(name)
-            chosen = r[k]
-            for value in grid:
-                trial = r.copy()
-                trial[k] = value
-                if any(trial[i] + margin > trial[o] for i, o in pairs):
-                    continue
-                Fx, Fy = fn(trial)
-                Xt = X.copy()
-                Xt[0::2, cols] = np.asarray(Fx).T
-                Xt[1::2, cols] = np.asarray(Fy).T
-                rss = self.nnls_design(Xt)[2]
-                if rss < best:
-                    best, chosen = rss, value
-            r[k] = chosen
-            Fx, Fy = fn(r)
-            X[0::2, cols] = np.asarray(Fx).T
-            X[1::2, cols] = np.asarray(Fy).T
+            grid = self.grid(name, bounds, step, r[k])
+            rss = self.profile_rss(r, k, grid, margin, X)
+            if np.isfinite(rss).any() and np.nanmin(rss) < best:
+                i = int(np.nanargmin(rss))
+                best, r[k] = float(rss[i]), grid[i]
+            self._replace_columns(X, r, name)
         return r, best
+
+    def grid(
+        self, name: str, bounds: Mapping[str, tuple[float, float]], step: float, current: float
+    ) -> FloatArray:
+        """The scan's grid of one radius: spacing ``step`` over its bounds, and ``current``."""
+        low, high = bounds[name]
+        grid = np.arange(low, high + 0.5 * step, step)
+        return np.unique(np.clip(np.append(grid, current), low, high))
+
+    def _replace_columns(self, X: FloatArray, radii: FloatArray, name: str) -> None:
+        """Set the columns of ``X`` that depend on ``name`` to their values at ``radii``."""
+        cols = self.columns_of(name)
+        Fx, Fy = self.column_function(name)(radii)
+        X[0::2, cols] = np.asarray(Fx).T
+        X[1::2, cols] = np.asarray(Fy).T
+
+    def profile_rss(
+        self,
+        radii: Sequence[float],
+        k: int,
+        values: FloatArray,
+        margin: float,
+        X: FloatArray | None = None,
+    ) -> FloatArray:
+        """RSS (coefficients by NNLS) with radius ``k`` at each of ``values``, the others at
+        ``radii``; NaN where the ordering (``inner + margin <= outer``) breaks.
+
+        ``X`` is the design at ``radii`` when the caller has it (its other columns are reused).
+        """
+        r = np.asarray(radii, dtype=float)
+        X = self.design(r) if X is None else X
+        name = self.names[k]
+        pairs = [(self.names.index(i), self.names.index(o)) for i, o in self.ordered()]
+        out = np.full(len(values), np.nan)
+        Xt = X.copy()
+        for j, value in enumerate(values):
+            trial = r.copy()
+            trial[k] = value
+            if any(trial[i] + margin > trial[o] for i, o in pairs):
+                continue
+            self._replace_columns(Xt, trial, name)
+            out[j] = self.nnls_design(Xt)[2]
+        return out
 
     def nnls(self, radii: Sequence[float]) -> tuple[FloatArray, FloatArray, float]:
         """Coefficients (G, K) by NNLS at fixed radii, their identified mask, and the RSS."""
@@ -355,8 +388,8 @@ class _VelocityProblem:
     def nnls_design(self, X: FloatArray) -> tuple[FloatArray, FloatArray, float]:
         """Coefficients (G, K) by NNLS on a design (2 M, K), the identified mask, and the RSS."""
         y = self.target
-        rows = np.repeat(self.group, 2)
-        blocks = [(X[rows == g], y[rows == g]) for g in range(len(self.keys))]
+        rows, members = self._group_rows()
+        blocks = [(X[m], y[m]) for m in members]
         result = solve_many(
             NonNegativeLeastSquares(),
             blocks,
@@ -366,6 +399,15 @@ class _VelocityProblem:
         coef = np.asarray(result.coef, dtype=float)
         rss = float(np.sum((y - np.einsum("rk,rk->r", X, coef[rows])) ** 2))
         return coef, ~np.asarray(result.dropped, dtype=bool), rss
+
+    def _group_rows(self) -> tuple[np.ndarray, list[np.ndarray]]:
+        """The fit group of every design row, and the rows of every group (computed once)."""
+        if "group_rows" not in self._functions:
+            rows = np.repeat(self.group, 2)
+            self._functions["group_rows"] = (
+                rows, [np.flatnonzero(rows == g) for g in range(len(self.keys))]
+            )
+        return self._functions["group_rows"]
 
     # -- the NLP ------------------------------------------------------------------------------
     def solver(self, margin: float, max_iter: int, tol: float) -> tuple[ca.Function, Any]:
@@ -513,6 +555,144 @@ def _explicit_starts(
     return out
 
 
+def _feasible_range(
+    problem: _VelocityProblem,
+    radii: FloatArray,
+    k: int,
+    bounds: Mapping[str, tuple[float, float]],
+    margin: float,
+) -> tuple[float, float]:
+    """The values radius ``k`` can take with the others at ``radii``: its bounds cut by the
+    ordering (``inner + margin <= outer``)."""
+    name = problem.names[k]
+    low, high = bounds[name]
+    for inner, outer in problem.ordered():
+        if outer == name:
+            low = max(low, float(radii[problem.names.index(inner)]) + margin)
+        if inner == name:
+            high = min(high, float(radii[problem.names.index(outer)]) - margin)
+    return low, high
+
+
+def _profiles(
+    problem: _VelocityProblem,
+    radii: FloatArray,
+    bounds: Mapping[str, tuple[float, float]],
+    margin: float,
+    step: float,
+) -> dict[str, tuple[FloatArray, FloatArray]]:
+    """Every radius's profile through ``radii``: the scan grid of spacing ``step``, the current
+    value and the ends of the feasible range, with the RSS at each (coefficients by NNLS)."""
+    X = problem.design(radii)
+    out = {}
+    for k, name in enumerate(problem.names):
+        low, high = _feasible_range(problem, radii, k, bounds, margin)
+        grid = problem.grid(name, bounds, step, float(radii[k]))
+        values = np.unique(np.concatenate([grid[(grid >= low) & (grid <= high)], [low, high]]))
+        out[name] = (values, problem.profile_rss(radii, k, values, margin, X))
+    return out
+
+
+def residual_correlation_time(
+    residuals: FloatArray, series: np.ndarray, frame: np.ndarray, max_lag: int = 1000
+) -> float:
+    """Integrated autocorrelation time of 2-d residuals along each series' frames.
+
+    ``tau = 1 + 2 sum_k rho_k``, the pooled lag-``k`` autocorrelation ``rho_k`` (mean of
+    ``e(t) . e(t + k)`` over the pairs of rows of one series ``k`` frames apart, over the mean
+    of ``|e|^2``) summed from lag 1 while it stays positive (Geyer's initial positive
+    sequence), at most ``max_lag`` lags. Serially correlated rows carry ``n / tau`` rows'
+    worth of information; ``tau`` is 1 for white residuals.
+
+    Parameters
+    ----------
+    residuals : ndarray of shape (n, 2)
+    series : ndarray of int, shape (n,)
+        The series (individual in an instance) of every row.
+    frame : ndarray of int, shape (n,)
+        The frame of every row (unique within a series).
+
+    Returns
+    -------
+    float
+        At least 1.
+    """
+    e = np.asarray(residuals, dtype=float)
+    power = float(np.mean(np.sum(e**2, axis=1)))
+    if not power > 0:
+        return 1.0
+    span = int(np.max(frame)) + max_lag + 1
+    code = np.asarray(series, dtype=np.int64) * span + np.asarray(frame, dtype=np.int64)
+    order = np.argsort(code, kind="stable")
+    sorted_code = code[order]
+    tau = 1.0
+    for lag in range(1, max_lag + 1):
+        at = np.searchsorted(sorted_code, code + lag)
+        at = np.minimum(at, len(code) - 1)
+        hit = sorted_code[at] == code + lag
+        if not hit.any():
+            break
+        partner = order[at[hit]]
+        rho = float(np.mean(np.sum(e[hit] * e[partner], axis=1))) / power
+        if rho <= 0:
+            break
+        tau += 2.0 * rho
+    return tau
+
+
+def _intervals(
+    problem: _VelocityProblem,
+    radii: FloatArray,
+    profiles: Mapping[str, tuple[FloatArray, FloatArray]],
+    bounds: Mapping[str, tuple[float, float]],
+    margin: float,
+    objective: float,
+    n_coefficients: int,
+    tau: float,
+    level: float,
+) -> tuple[pd.DataFrame, float]:
+    """Profile intervals of every radius (the rule is :func:`fit_radii`'s), and the threshold."""
+    from scipy.stats import f as f_distribution
+
+    dof = 2 * problem.n_focal / tau - n_coefficients - len(problem.names)
+    if dof > 0:
+        quantile = float(f_distribution.ppf(level, 1, dof))
+        threshold = objective * (1.0 + quantile / dof)
+    else:
+        threshold = math.inf
+    records = []
+    for k, name in enumerate(problem.names):
+        values, rss = profiles[name]
+        low, high = _feasible_range(problem, radii, k, bounds, margin)
+        inside = np.isfinite(rss) & (rss <= threshold)
+        first, last = int(np.argmax(inside)), len(inside) - 1 - int(np.argmax(inside[::-1]))
+
+        def crossing(i: int, j: int) -> float:
+            # where the profile crosses the threshold between values[i] (outside) and values[j]
+            if not np.isfinite(rss[i]):
+                return float(values[j])
+            w = (threshold - rss[j]) / (rss[i] - rss[j])
+            return float(values[j] + w * (values[i] - values[j]))
+
+        open_low = bool(values[first] <= low)
+        open_high = bool(values[last] >= high)
+        records.append(
+            {
+                "radius": name,
+                "value": float(radii[k]),
+                "low": low if open_low else crossing(first - 1, first),
+                "high": high if open_high else crossing(last + 1, last),
+                "identified": not (open_low or open_high),
+                "unbounded": ("both" if open_low and open_high else "below" if open_low
+                              else "above" if open_high else ""),
+                "feasible_low": low,
+                "feasible_high": high,
+                "profile_rise": float(np.nanmax(rss) - objective),
+            }
+        )
+    return pd.DataFrame(records), threshold
+
+
 @dataclass(frozen=True)
 class RadiiFit:
     """Zone radii and coefficients fitted together by :func:`fit_radii`.
@@ -535,16 +715,44 @@ class RadiiFit:
         scans (``<name>_scan``), the radii IPOPT ended at, the residual sum of squares there
         (``rss``, coefficients by NNLS at those radii; ``rss_ipopt`` with IPOPT's own), IPOPT's
         status and iterations, the seconds of the scans and of the IPOPT solve, and whether it
-        is the best.
+        is the best (the start that the profile restarts, ``refinements``, began from).
     library : ForceLibrary
         The library with the fitted radii (usable in :class:`~forcefit.model.ForceModel`).
     status : str
-        IPOPT's return status of the best start.
+        IPOPT's return status of the returned optimum (the best start's, or the last accepted
+        restart's; ``"profile point"`` when a profile point was kept).
     grouping : str
     setup_seconds : float
         Time to build the geometry and the casadi problem.
     bounds : dict
         The bounds of every radius.
+    min_speed, min_displacement : float
+        As given to :func:`fit_radii`.
+    intervals : DataFrame
+        One row per radius: ``radius``, the fitted ``value``, the profile interval ``low`` -
+        ``high`` (the rule is in :func:`fit_radii`'s notes), ``identified`` (the profile
+        crosses the threshold on both sides inside the feasible range), ``unbounded``
+        (``"below"``, ``"above"``, ``"both"`` or ``""``: where the data do not bound it),
+        the feasible range ``feasible_low`` - ``feasible_high`` (bounds cut by the ordering,
+        the other radii at the optimum) and ``profile_rise`` (the highest profile RSS above
+        the optimum; near 0 for a flat profile).
+    refinements : DataFrame
+        The restarts from profile points: ``round``, the radius ``profiled``, the radii before
+        (``<name>_from``), at the profile point (``<name>_profile``) and after (``<name>``),
+        the RSS at each (``rss_from``, ``rss_profile``, ``rss``), IPOPT's status, whether its
+        optimum was kept (``accepted``; else the profile point) and its seconds. Empty when the
+        best start's optimum was already the lowest point of its profiles.
+    profiles : dict of str to DataFrame
+        The profile of every radius through the returned optimum (columns the radius and
+        ``rss``), on which the intervals are read.
+    threshold : float
+        The RSS bound of the intervals.
+    correlation_time : float
+        ``tau``, the integrated autocorrelation time of the residuals (frames).
+    level : float
+        The intervals' confidence level.
+    profile_seconds : float
+        Time of the profile sweeps, restarts and intervals.
     """
 
     radii: dict[str, float]
@@ -559,7 +767,22 @@ class RadiiFit:
     bounds: dict[str, tuple[float, float]]
     min_speed: float | None = None
     min_displacement: float = 2.0
+    intervals: pd.DataFrame | None = None
+    refinements: pd.DataFrame | None = None
+    profiles: dict[str, pd.DataFrame] = field(default_factory=dict, repr=False)
+    threshold: float = math.nan
+    correlation_time: float = math.nan
+    level: float = 0.95
+    profile_seconds: float = 0.0
     _problem: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def identified(self) -> dict[str, bool]:
+        """Whether the data bound each radius (its profile interval ends inside the feasible
+        range on both sides; see :func:`fit_radii`)."""
+        if self.intervals is None:
+            return {}
+        return dict(zip(self.intervals["radius"], self.intervals["identified"].astype(bool), strict=True))
 
     @property
     def model(self) -> ForceModel:
@@ -674,6 +897,9 @@ def fit_radii(
     min_displacement: float = 2.0,
     max_iter: int = 200,
     tol: float = 1e-8,
+    refine: int = 10,
+    profile_step: float | None = None,
+    level: float = 0.95,
     verbose: bool = False,
 ) -> RadiiFit:
     """Fit the zone radii together with the non-negative coefficients (velocity matching).
@@ -727,8 +953,15 @@ def fit_radii(
         IPOPT iteration limit per start.
     tol : float, default 1e-8
         IPOPT's convergence tolerance.
+    refine : int, default 10
+        Most restarts from profile points (see "Profile sweeps" below); 0 keeps the best
+        start's optimum as it is (its profiles are still computed, for the intervals).
+    profile_step : float, optional
+        Spacing of the profile grids; ``scan_step`` by default.
+    level : float, default 0.95
+        Confidence level of the profile intervals.
     verbose : bool
-        Print one line per start.
+        Print one line per start and per restart.
 
     Returns
     -------
@@ -738,6 +971,34 @@ def fit_radii(
     ------
     SolverError
         When no start converges; the message lists IPOPT's statuses.
+
+    Notes
+    -----
+    Profile sweeps
+        IPOPT stops at a local optimum, and with a weak term it can stop on a plateau (a radius
+        pinned at the ordering constraint while the profile of that radius is lower elsewhere).
+        So after the starts the profile of every radius through the best optimum is computed
+        (the radius on a grid of spacing ``profile_step`` over its bounds cut by the ordering,
+        the others fixed, the coefficients by NNLS at every point). When a profile point is
+        lower than the optimum (by more than ``tol * n_rows``, IPOPT's tolerance on the RSS,
+        or a relative 1e-9), IPOPT restarts from it (and when IPOPT ends higher than the
+        point, or does not converge, the point itself is kept); this repeats until no profile
+        through the optimum finds a lower objective (at most ``refine`` restarts, with a warning
+        when that is not enough). ``RadiiFit.refinements`` lists the restarts.
+    Profile intervals
+        Every radius gets the interval of the values its profile keeps within an F threshold
+        of the optimum: ``RSS(r) <= RSS_min (1 + F_level(1, nu) / nu)`` with
+        ``nu = n_rows / tau - p``, ``p`` the identified coefficients plus the radii and
+        ``tau`` the integrated autocorrelation time of the residuals along each individual's
+        frames (:func:`residual_correlation_time`; successive frames are not independent, and
+        ``n_rows / tau`` rows count as independent). It is the F test of one parameter with
+        the effective number of rows; the profile holds the other radii at the optimum
+        (the coefficients are re-fitted). The interval is the hull of the grid values within
+        the threshold, its ends interpolated where the profile crosses it. A radius is
+        *identified* when the profile crosses the threshold on both sides within the feasible
+        range; when it stays below on one side up to a bound or to the ordering constraint,
+        the data do not bound the radius there and it is flagged (``identified`` False,
+        ``unbounded`` says on which side); a flat profile is unbounded on both.
     """
     t0 = time.perf_counter()
     data = as_trajectory_set(data)
@@ -755,6 +1016,9 @@ def fit_radii(
     if scan_step is None:
         scan_step = problem.default_scan_step(box)
     scan_step = positive_number(scan_step, "scan_step")
+    integer(0, kind="a non-negative integer (restarts)")(refine, "refine")
+    profile_step = scan_step if profile_step is None else positive_number(profile_step, "profile_step")
+    level = float(number(0, 1, low_open=True, high_open=True)(level, "level"))
     if is_integer(starts):
         if starts < 1:
             raise ValueError(f"starts must be a positive integer or a list of radii, got {starts}")
@@ -772,6 +1036,17 @@ def fit_radii(
     lbx = np.concatenate([[box[n][0] for n in problem.names], np.zeros(K * G)])
     ubx = np.concatenate([[box[n][1] for n in problem.names], np.full(K * G, np.inf)])
     n_rows = 2 * problem.n_focal
+    def solve(r0: FloatArray) -> tuple[FloatArray, dict[str, Any], float, float]:
+        """IPOPT from the radii ``r0`` (coefficients from NNLS there): x, stats, RSS, seconds."""
+        t1 = time.perf_counter()
+        c0, _, _ = problem.nnls(r0)
+        x0 = np.concatenate([r0, c0.T.reshape(-1, order="F")])
+        result = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=np.full(n_g, margin), ubg=np.full(n_g, np.inf))
+        x = np.asarray(result["x"], dtype=float).ravel()
+        stats = dict(solver.stats(), rss_ipopt=float(result["f"]) * n_rows)
+        rss = problem.nnls(x[:n_r])[2] if np.isfinite(x).all() else math.inf
+        return x, stats, rss, time.perf_counter() - t1
+
     records = []
     solutions = []
     for s, r0 in enumerate(start_radii):
@@ -779,17 +1054,9 @@ def fit_radii(
         r_scan = r0
         for _ in range(scan):
             r_scan = problem.scan(r_scan, box, margin, scan_step)[0]
-        c0, _, _ = problem.nnls(r_scan)
         scan_seconds = time.perf_counter() - t1
-        t1 = time.perf_counter()
-        x0 = np.concatenate([r_scan, c0.T.reshape(-1, order="F")])
-        result = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=np.full(n_g, margin), ubg=np.full(n_g, np.inf))
-        stats = solver.stats()
-        x = np.asarray(result["x"], dtype=float).ravel()
-        seconds = time.perf_counter() - t1
+        x, stats, rss, seconds = solve(np.asarray(r_scan, dtype=float))
         status = str(stats["return_status"])
-        rss_ipopt = float(result["f"]) * n_rows
-        rss = problem.nnls(x[:n_r])[2] if np.isfinite(x).all() else math.inf
         record = {"start": s}
         record.update({f"{n}_start": float(v) for n, v in zip(problem.names, r0, strict=True)})
         if scan:
@@ -798,7 +1065,7 @@ def fit_radii(
         record.update(
             {
                 "rss": rss,
-                "rss_ipopt": rss_ipopt,
+                "rss_ipopt": stats["rss_ipopt"],
                 "status": status,
                 "iterations": int(stats["iter_count"]),
                 "scan_seconds": scan_seconds,
@@ -821,12 +1088,66 @@ def fit_radii(
     rss = np.where(ok, table["rss"].to_numpy(), np.inf)
     best = int(np.argmin(rss))
     table["best"] = np.arange(len(table)) == best
-    x = solutions[best]
-    radii = {n: float(v) for n, v in zip(problem.names, x[:n_r], strict=True)}
+    r_best = solutions[best][:n_r].copy()
+    rss_best = float(rss[best])
+    status = str(table.loc[best, "status"])
+    # profile sweeps through the optimum: restart from a profile point that is lower, until none is
+    t1 = time.perf_counter()
+    steps = []
+    profiles = _profiles(problem, r_best, box, margin, profile_step)
+    # a profile point counts as lower when it beats the optimum by more than IPOPT's tolerance
+    # (``tol`` is on the objective RSS / n_rows)
+    slack = float(tol) * n_rows
+    for round_ in range(refine + 1):
+        lowest = {name: float(np.nanmin(v[1])) for name, v in profiles.items()}
+        name = min(lowest, key=lambda n: lowest[n])
+        if not lowest[name] < rss_best - max(slack, 1e-9 * rss_best):
+            break
+        if round_ == refine:
+            warnings.warn(
+                f"fit_radii: the profile of {name!r} through the optimum still finds a lower "
+                f"objective ({lowest[name]:.6g} < {rss_best:.6g}) after refine={refine} "
+                "restarts; raise refine",
+                UserWarning,
+                stacklevel=2,
+            )
+            break
+        k = problem.names.index(name)
+        values, curve = profiles[name]
+        r_profile = r_best.copy()
+        r_profile[k] = values[int(np.nanargmin(curve))]
+        x, stats, rss_new, seconds = solve(r_profile)
+        new_status = str(stats["return_status"])
+        accepted = new_status in CONVERGED and rss_new <= lowest[name]
+        step = {"round": round_ + 1, "profiled": name}
+        step.update({f"{n}_from": float(v) for n, v in zip(problem.names, r_best, strict=True)})
+        step.update({f"{n}_profile": float(v) for n, v in zip(problem.names, r_profile, strict=True)})
+        r_best = x[:n_r].copy() if accepted else r_profile
+        rss_step = rss_new if accepted else lowest[name]
+        step.update({n: float(v) for n, v in zip(problem.names, r_best, strict=True)})
+        step.update({"rss_from": rss_best, "rss_profile": lowest[name], "rss": rss_step,
+                     "status": new_status, "accepted": accepted, "seconds": seconds})
+        steps.append(step)
+        rss_best = rss_step
+        status = new_status if accepted else "profile point"
+        if verbose:
+            print(f"  profile of {name}: {step['rss_from']:.6g} -> {rss_step:.6g} ({status})")
+        profiles = _profiles(problem, r_best, box, margin, profile_step)
+    refinements = pd.DataFrame(steps)
+    radii = {n: float(v) for n, v in zip(problem.names, r_best, strict=True)}
     fitted_library = with_radii(library, radii)
     # the coefficients at the fitted radii are a convex problem: report its exact solution
     # (IPOPT's own agree to its tolerance)
-    coef, active, objective = problem.nnls([radii[n] for n in problem.names])
+    X = problem.design(r_best)
+    coef, active, objective = problem.nnls_design(X)
+    rows, _ = problem._group_rows()
+    residuals = (problem.target - np.einsum("rk,rk->r", X, coef[rows])).reshape(-1, 2)
+    series = pd.MultiIndex.from_arrays([problem.instance, problem.agent]).factorize()[0]
+    tau = residual_correlation_time(residuals, series, problem.frame.astype(np.int64))
+    intervals, threshold = _intervals(
+        problem, r_best, profiles, box, margin, objective, int(active.sum()), tau, level
+    )
+    profile_seconds = time.perf_counter() - t1
     coefficients = pd.DataFrame(
         {
             "instance": np.repeat([k[0] for k in problem.keys], K),
@@ -843,12 +1164,19 @@ def fit_radii(
         n_rows=n_rows,
         starts=table,
         library=fitted_library,
-        status=str(table.loc[best, "status"]),
+        status=status,
         grouping=grouping,
         setup_seconds=setup,
         bounds=box,
         min_speed=min_speed,
         min_displacement=min_displacement,
+        intervals=intervals,
+        refinements=refinements,
+        profiles={n: pd.DataFrame({n: v, "rss": c}).dropna() for n, (v, c) in profiles.items()},
+        threshold=threshold,
+        correlation_time=tau,
+        level=level,
+        profile_seconds=profile_seconds,
         _problem=problem,
     )
 
@@ -907,5 +1235,6 @@ __all__ = [
     "library_radii",
     "radii_design",
     "radii_profile",
+    "residual_correlation_time",
     "with_radii",
 ]
