@@ -26,6 +26,8 @@ from forcefit.synthetic import HaremTruth, harem
 HAREM_SEED = 0
 #: the zebrafish recording inside trajectorytools
 ZEBRAFISH_FILE = "test_trajectories_idtrackerai.npy"
+#: the zebrafish recordings inside trajectorytools, by the number of fish
+ZEBRAFISH_FILES = {8: ZEBRAFISH_FILE, 15: "trajectories_with_points.npy"}
 
 
 @lru_cache(maxsize=2)
@@ -54,12 +56,18 @@ def load_harem(return_truth: bool = False) -> TrajectorySet | tuple[TrajectorySe
     return (data, truth) if return_truth else data
 
 
-def zebrafish_path() -> Path:
-    """Path of the zebrafish recording inside the installed ``trajectorytools``.
+def zebrafish_path(n_fish: int = 8) -> Path:
+    """Path of a zebrafish recording inside the installed ``trajectorytools``.
 
-    Eight zebrafish, 508 frames at 28 fps, in pixels with idtracker.ai's body length: an
-    idtracker.ai trajectories file for :func:`forcefit.data.read_idtracker`. The package is
-    located without being imported (its modules pull in heavy dependencies).
+    ``n_fish=8``: eight zebrafish, 508 frames at 28 fps (``test_trajectories_idtrackerai.npy``);
+    ``n_fish=15``: fifteen, 1000 frames at 32 fps (``trajectories_with_points.npy``). Both are
+    in pixels with idtracker.ai's body length: idtracker.ai trajectories files for
+    :func:`forcefit.data.read_idtracker`. The package is located without being imported (its
+    modules pull in heavy dependencies).
+
+    Parameters
+    ----------
+    n_fish : {8, 15}, default 8
 
     Returns
     -------
@@ -72,18 +80,21 @@ def zebrafish_path() -> Path:
     FileNotFoundError
         When the installed trajectorytools lacks the file.
     """
+    if n_fish not in ZEBRAFISH_FILES:
+        raise ValueError(f"n_fish must be one of {sorted(ZEBRAFISH_FILES)}, got {n_fish!r}")
+    name = ZEBRAFISH_FILES[n_fish]
     spec = importlib.util.find_spec("trajectorytools")
     if spec is None or spec.origin is None:
         raise ModuleNotFoundError(
             "the zebrafish example ships with trajectorytools: pip install 'herding[fish]'"
         )
-    path = Path(spec.origin).parent / "data" / ZEBRAFISH_FILE
+    path = Path(spec.origin).parent / "data" / name
     if not path.is_file():
         raise FileNotFoundError(
-            f"trajectorytools is installed but has no {ZEBRAFISH_FILE} at {path}; reinstall it "
+            f"trajectorytools is installed but has no {name} at {path}; reinstall it "
             "(pip install 'herding[fish]')"
         )
     return path
 
 
-__all__ = ["HAREM_SEED", "ZEBRAFISH_FILE", "load_harem", "zebrafish_path"]
+__all__ = ["HAREM_SEED", "ZEBRAFISH_FILE", "ZEBRAFISH_FILES", "load_harem", "zebrafish_path"]

@@ -39,8 +39,9 @@ from scipy.stats import sem
 
 from forcefit import validation
 from forcefit.arena import Arena, estimate_arena, plot_arena
-from forcefit.data import Trajectories, TrajectorySet, read_idtracker
+from forcefit.data import Trajectories, TrajectorySet, from_arrays, read_idtracker
 from forcefit.datasets import zebrafish_path
+from forcefit.forecast import HORIZONS, Forecast, forecast_headings, heading_errors, turn_accuracy
 from forcefit.library import ForceLibrary
 from forcefit.model import ForceModel
 from forcefit.preprocess import (
@@ -50,7 +51,7 @@ from forcefit.preprocess import (
     residual_cutoff,
     to_body_lengths,
 )
-from forcefit.search import BlockDesigns, RadiusSearch, nested_cross_validation
+from forcefit.search import BlockDesigns, NestedCrossValidation, RadiusSearch, nested_cross_validation
 from forcefit.selection import tie_parameters
 from forcefit.splitters import contiguous_blocks
 from forcefit.terms import (
@@ -93,6 +94,10 @@ RADII = {
     "synchronisation": "synchronisation__radius",
     "wall_distance": "wall__distance",
 }
+#: the models forecast over a horizon: inertia alone, the typed terms with the wall
+MODELS = ("inertia", "typed")
+#: the second bundled recording (fish in it), run beside the first without --data
+SECOND = 15
 #: the radius grids by name (config field), and the library parameter each one searches
 GRIDS = {"repulsion": "repulsion__radius", "attraction": "attraction__outer",
          "synchronisation": "synchronisation__radius", "wall": "wall__distance"}
@@ -102,12 +107,27 @@ GRIDS = {"repulsion": "repulsion__radius", "attraction": "attraction__outer",
 def load_recording(
     path: str | Path, *, body_length: float | None = None, fps: float | None = None
 ) -> Trajectories:
-    """Read an idtracker.ai trajectories file (in pixels, no herder) and check that the study can
-    use it: a body length (the file's unless given, in pixels) and at least two animals."""
+    """Read an idtracker.ai trajectories file, or a bare ``.npy`` array of positions of shape
+    (n_frames, n_animals, 2) with ``fps`` and ``body_length`` given (:func:`forcefit.data.from_arrays`),
+    in pixels, no herder, and check that the study can use it: a body length (the file's unless
+    given, in pixels) and at least two animals."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"data file {str(path)!r} does not exist")
-    traj = read_idtracker(path, fps=fps)  # raises ValueError naming a file it cannot read
+    try:
+        bare = np.load(path, allow_pickle=False)  # a plain array; a pickled dictionary refuses
+    except (ValueError, OSError, EOFError):
+        bare = None
+    if isinstance(bare, np.ndarray) and bare.dtype.kind in "fiu":
+        if bare.ndim != 3 or bare.shape[-1] != 2:
+            raise ValueError(f"{path.name} holds an array of shape {bare.shape}; a positions array must "
+                             "have shape (n_frames, n_animals, 2)")
+        if fps is None or body_length is None:
+            raise ValueError(f"{path.name} is a bare positions array {bare.shape}, without a frame rate "
+                             "or a body length: give --fps and --body-length PX")
+        traj = from_arrays(bare.astype(float), fps, instance=path.stem, units="px", body_length=body_length)
+    else:
+        traj = read_idtracker(path, fps=fps)  # raises ValueError naming a file it cannot read
     if body_length is not None:
         traj = traj.replace(body_length=body_length)
     if traj.body_length is None:
@@ -120,10 +140,10 @@ def load_recording(
     return traj
 
 
-def _bundled_recording() -> Path:
-    """The zebrafish of trajectorytools, or an error that also names ``--data``."""
+def _bundled_recording(n_fish: int = 8) -> Path:
+    """A zebrafish recording of trajectorytools, or an error that also names ``--data``."""
     try:
-        return zebrafish_path()
+        return zebrafish_path(n_fish)
     except (ModuleNotFoundError, FileNotFoundError) as error:
         raise type(error)(f"{error} (or pass --data FILE.npy)") from None
 
@@ -269,6 +289,14 @@ class FishConfig(StudyConfig):
     compare : bool, default True
         Also run the nested cross-validation with the other target, the other wall and the
         other arena source, each changed alone (``variants``); False in quick mode.
+    second : bool, default True
+        Without ``data``: also run the 15-fish recording of trajectorytools
+        (:func:`forcefit.datasets.zebrafish_path`; its summary under ``recordings``); False in
+        quick mode.
+    horizons : tuple of float, default (0.1, 0.25, 0.5, 1.0)
+        Horizons (s) of the forecasts of the held-out blocks (:mod:`forcefit.forecast`).
+    turn_horizon : float, default 1.0
+        Horizon (s) of the left/right turn; one of ``horizons``.
     repulsion, attraction, synchronisation, wall : tuple of float
         Grids of the repulsion radius (= inner edge of attraction), the outer edge of
         attraction, the synchronisation radius and the wall zone.
@@ -317,10 +345,24 @@ class FishConfig(StudyConfig):
     centre_attraction: bool = setting(True, option="--no-centre", help="leave out centre attraction")
     compare: bool = setting(True, quick=False,
                             help="do not also evaluate the other target, wall and arena source")
+    second: bool = setting(True, quick=False,
+                           help=f"without --data, do not also run the {SECOND}-fish recording of trajectorytools")
+    horizons: tuple[float, ...] = setting(
+        HORIZONS, metavar="S1,S2,...", check=positive_numbers,
+        parse=_comma_separated(validation.sequence_of(validation.finite_number), float),
+        help=f"forecast horizons, seconds (default {','.join(map(str, HORIZONS))})")
+    turn_horizon: float = setting(1.0, metavar="S", check=positive_number,
+                                  help="horizon of the left/right turn, seconds (one of --horizons)")
     repulsion: tuple[float, ...] = _grid(REPULSION_GRID, "repulsion")
     attraction: tuple[float, ...] = _grid(ATTRACTION_GRID, "attraction")
     synchronisation: tuple[float, ...] = _grid(SYNCHRONISATION_GRID, "synchronisation")
     wall: tuple[float, ...] = _grid(WALL_GRID, "wall")
+
+    def check(self) -> None:
+        if not any(abs(h - self.turn_horizon) < 1e-12 for h in self.horizons):
+            raise ValueError(
+                f"turn_horizon must be one of the horizons {list(self.horizons)}, got {self.turn_horizon:g}"
+            )
 
 
 @dataclass
@@ -392,6 +434,51 @@ def errors_figure(folds: pd.DataFrame, per_fish: pd.DataFrame) -> Figure:
     return fig
 
 
+#: colours and labels of the forecast models
+MODEL_STYLE = {"inertia": ("0.5", "inertia only"), "typed": ("tab:blue", "typed terms + wall"),
+               "kernel": ("tab:orange", "kernels + wall")}
+
+
+def horizon_figure(recordings: Sequence[Recording]) -> Figure:
+    """Held-out heading-change error against the horizon, per model, one panel per recording."""
+    fig = Figure(figsize=(5 * len(recordings), 4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(recordings)))
+    for ax, r in zip(axes, recordings, strict=True):
+        for model, table in r.heading_errors.groupby("model", sort=False):
+            colour, label = MODEL_STYLE.get(str(model), ("k", str(model)))
+            deg = np.degrees
+            ax.errorbar(table["seconds"], deg(table["error"]),
+                        yerr=[deg(table["error"] - table["low"]), deg(table["high"] - table["error"])],
+                        marker="o", capsize=3, color=colour, label=label)
+        ax.set(xlabel="horizon (s)", ylabel="mean circular error of the heading change (deg)",
+               title=f"{r.label}: focal fish rolled alone, neighbours from the data")
+        ax.legend(fontsize=8)
+    return fig
+
+
+def turns_figure(recordings: Sequence[Recording]) -> Figure:
+    """Left/right turn accuracy with its interval, per model and recording; chance dashed."""
+    fig = Figure(figsize=(2.2 + 2.2 * len(recordings), 4), layout="constrained")
+    ax = fig.subplots()
+    names = list(dict.fromkeys(m for r in recordings for m in r.turns["model"]))
+    width = 0.8 / max(len(names), 1)
+    for j, name in enumerate(names):
+        colour, label = MODEL_STYLE.get(name, ("k", name))
+        rows = [r.turns.set_index("model").loc[name] if name in set(r.turns["model"]) else None for r in recordings]
+        x = np.arange(len(recordings)) + (j - (len(names) - 1) / 2) * width
+        acc = np.array([np.nan if row is None else row["accuracy"] for row in rows])
+        low = np.array([np.nan if row is None else row["low"] for row in rows])
+        high = np.array([np.nan if row is None else row["high"] for row in rows])
+        ax.bar(x, acc, width, color=colour, label=label, yerr=[acc - low, high - acc], capsize=3)
+    ax.axhline(0.5, color="k", ls="--", lw=1, label="chance")
+    ax.set_xticks(np.arange(len(recordings)), [r.label for r in recordings])
+    turn = recordings[0].turns["horizon"].iloc[0]
+    ax.set(ylim=(0.3, 1.0), ylabel=f"left/right turn over {turn:g} s: accuracy",
+           title="Held-out turn direction (95 % intervals)")
+    ax.legend(fontsize=8)
+    return fig
+
+
 def cutoff_figure(choice: CutoffChoice, units: str) -> Figure:
     """Winter's residual analysis: residual against cut-off, the noise line, the choice."""
     fig = Figure(figsize=(6, 4), layout="constrained")
@@ -411,10 +498,11 @@ def cutoff_figure(choice: CutoffChoice, units: str) -> Figure:
 # -- the study ------------------------------------------------------------------------------------
 def nested(
     search: RadiusSearch, config: FishConfig, variant: Variant, arena: Arena
-) -> tuple[pd.DataFrame, pd.DataFrame]:
+) -> tuple[pd.DataFrame, pd.DataFrame, NestedCrossValidation]:
     """A variant's nested cross-validation (:func:`forcefit.search.nested_cross_validation`): one
-    row per held-out block (radii, grouping, arena, rows scored, mean model and baseline errors)
-    and every scored row (block, instance, frame, fish, model, baseline)."""
+    row per held-out block (radii, grouping, arena, rows scored, mean model and baseline errors),
+    every scored row (block, instance, frame, fish, model, baseline), and the cross-validation
+    itself (every fold's model and baseline)."""
     result = nested_cross_validation(search, heading_loss=config.heading_loss)
     records = []
     for fold, train, params in zip(
@@ -427,27 +515,69 @@ def nested(
             "arena": arena.shape, **{f"arena_{k}": v for k, v in arena.params.items()},
             **{k: fold[k] for k in ("n_rows", "model", "baseline")},
         })
-    return pd.DataFrame(records), result.rows.rename(columns={"agent": "fish"})
+    return pd.DataFrame(records), result.rows.rename(columns={"agent": "fish"}), result
 
 
-def run(config: FishConfig | None = None) -> FishResult:
-    """Run the fish study (default ``FishConfig()``: the zebrafish into ``results/fish``) and
-    write every figure and table to ``config.out``.
+@dataclass
+class Recording:
+    """What the study found on one recording (:func:`analyse`): its summary (the keys of
+    ``summary.json``), tables, the final model, the arena, the blocks and the horizon forecasts
+    of every model on the held-out blocks."""
 
-    Raises
-    ------
-    ValueError
-        A setting out of range, or a file or recording the study cannot use (naming it).
-    FileNotFoundError, ModuleNotFoundError
-        No file at ``config.data``; without it, no trajectorytools installed.
-    """
-    config, out, clock = start(FishConfig, config)
-    progress = Progress("fish", config.verbose)
-    result = FishResult(config=config, out=out)
-    tables, figures = result.tables, result.figures
+    label: str
+    summary: dict[str, Any]
+    tables: dict[str, pd.DataFrame]
+    model: ForceModel
+    arena: Arena
+    blocks: list[TrajectorySet]
+    radii: dict[str, float]
+    folds: pd.DataFrame
+    per_fish: pd.DataFrame
+    choice: CutoffChoice
+    forecasts: dict[str, Forecast]
+    heading_errors: pd.DataFrame
+    turns: pd.DataFrame
 
-    with progress.step("read the trajectories"):
-        path = Path(config.data) if config.data is not None else _bundled_recording()
+
+def _held_out(n_blocks: int, train: Sequence[int]) -> list[int]:
+    return [k for k in range(n_blocks) if k not in set(train)]
+
+
+def horizon_forecasts(
+    config: FishConfig, blocks: list[TrajectorySet], cv: NestedCrossValidation
+) -> dict[str, Forecast]:
+    """Every model of every fold rolled over its held-out block (:func:`forcefit.forecast.forecast_headings`):
+    inertia alone (the fold's baseline) and the typed model with the wall; the fold's forecasts
+    pooled per model."""
+    tables: dict[str, list[pd.DataFrame]] = {name: [] for name in MODELS}
+    for train, model, baseline in zip(cv.train, cv.models, cv.baselines, strict=True):
+        for held in _held_out(len(blocks), train):
+            for name, fitted in (("inertia", baseline), ("typed", model)):
+                tables[name].append(forecast_headings(fitted, blocks[held], config.horizons).table)
+    return {name: Forecast(pd.concat(t, ignore_index=True), tuple(config.horizons))
+            for name, t in tables.items() if t}
+
+
+def _horizon_summary(errors: pd.DataFrame, turns: pd.DataFrame) -> dict[str, Any]:
+    """``heading_error_at`` (model -> horizon -> mean circular error and interval, radians) and
+    ``turn_accuracy`` (model -> accuracy and interval)."""
+    at: dict[str, dict[str, Any]] = {}
+    for row in errors.to_dict("records"):
+        entry = {k: row[k] for k in ("error", "low", "high", "seconds", "n", "clusters")}
+        if "improvement" in row:
+            entry.update({k: row[k] for k in ("improvement", "improvement_low", "improvement_high")})
+        at.setdefault(row["model"], {})[f"{row['horizon']:g}"] = entry
+    turn = {row["model"]: {k: row[k] for k in ("accuracy", "low", "high", "n", "clusters", "no_turn", "left",
+                                              "horizon")}
+            for row in turns.to_dict("records")}
+    return {"heading_error_at": at, "turn_accuracy": turn}
+
+
+def analyse(config: FishConfig, path: Path, progress: Progress, label: str = "") -> Recording:
+    """The study on one recording: read, preprocess, nested cross-validation, final model, and
+    the horizon forecasts of every model on the held-out blocks."""
+    say = f"{label}: " if label else ""
+    with progress.step(f"{say}read the trajectories"):
         raw = load_recording(path, body_length=config.body_length, fps=config.fps)
         max_gap = int(round(config.max_gap * raw.fps))
         min_frames = 12
@@ -457,8 +587,7 @@ def run(config: FishConfig | None = None) -> FishResult:
                 f"at least {3 * min_frames} frames each; use fewer blocks (--blocks)"
             )
         missing = float(np.mean(~np.isfinite(raw.positions).all(axis=2)))
-
-    with progress.step("choose the low-pass cut-off"):
+    with progress.step(f"{say}choose the low-pass cut-off"):
         whole = to_body_lengths(complete_pieces(raw, max_gap, config.on_long_gap, min_frames))  # type: ignore[arg-type]
         choice = residual_cutoff(whole)
         cutoff = choice.cutoff if config.cutoff is None else float(config.cutoff)
@@ -466,9 +595,8 @@ def run(config: FishConfig | None = None) -> FishResult:
             raise ValueError(
                 f"cutoff must be below the Nyquist frequency {raw.fps / 2:g} Hz, got {cutoff:g}"
             )
-        tables["cutoff"] = pd.DataFrame({"cutoff_hz": choice.cutoffs, "residual_bl": choice.residuals})
 
-    with progress.step(f"cut into {config.n_blocks} blocks and preprocess each"):
+    with progress.step(f"{say}cut into {config.n_blocks} blocks and preprocess each"):
         blocks = prepare_blocks(raw, n_blocks=config.n_blocks, cutoff=cutoff, max_gap=max_gap,
                                 on_long_gap=config.on_long_gap, min_frames=min_frames)
 
@@ -480,7 +608,7 @@ def run(config: FishConfig | None = None) -> FishResult:
         variants += [Variant(other_target, main.approach, main.arena_from),
                      Variant(main.target, not main.approach, main.arena_from),
                      Variant(main.target, main.approach, other_arena)]
-    with progress.step("evaluate every neighbour term on every block"):
+    with progress.step(f"{say}evaluate every neighbour term on every block"):
         designs = BlockDesigns(blocks, min_speed=config.min_speed,
                                min_displacement=config.min_displacement)
         arena = estimate_arena(blocks, config.arena)  # type: ignore[arg-type]
@@ -490,16 +618,20 @@ def run(config: FishConfig | None = None) -> FishResult:
             designs.columns(k, "velocity", terms)
     folds_of: dict[Variant, tuple[pd.DataFrame, pd.DataFrame]] = {}
     for variant in variants:
-        with progress.step(f"nested cross-validation: {variant.label}"):
-            folds_of[variant] = nested(searches[variant], config, variant, arena)
-    with progress.step("choose the final radii on all blocks and fit"):
-        result.arena = arena
+        with progress.step(f"{say}nested cross-validation: {variant.label}"):
+            *folds_of[variant], cv = nested(searches[variant], config, variant, arena)
+            if variant == main:
+                main_cv = cv
+    with progress.step(f"{say}choose the final radii on all blocks and fit"):
         every = list(range(len(blocks)))
         selection = searches[main].cross_validate(every)
         params, grouping = searches[main].best(selection)
         radii = _radii(params)
         model = searches[main].model(params, grouping, every, config.heading_loss)
-        result.model = model
+    with progress.step(f"{say}forecast the held-out blocks over {', '.join(f'{h:g}' for h in config.horizons)} s"):
+        forecasts = horizon_forecasts(config, blocks, main_cv)
+        horizon_errors = heading_errors(forecasts, reference="inertia", seed=0)
+        turns = turn_accuracy(forecasts, config.turn_horizon, seed=0)
 
     folds, rows = folds_of[main]
     # mean and standard error over the held-out blocks
@@ -513,6 +645,9 @@ def run(config: FishConfig | None = None) -> FishResult:
     )
     per_fish["model_better"] = per_fish["model"] < per_fish["baseline"]
     folds = folds.assign(model_better=folds["model"] < folds["baseline"])
+    tables: dict[str, pd.DataFrame] = {
+        "cutoff": pd.DataFrame({"cutoff_hz": choice.cutoffs, "residual_bl": choice.residuals})
+    }
     tables["folds"] = folds
     tables["per_fish"] = per_fish
     tables["coefficients"] = model.coefficients_
@@ -521,6 +656,8 @@ def run(config: FishConfig | None = None) -> FishResult:
         [[*GRIDS, "grouping", "directional_error"]]
         .sort_values("directional_error", ignore_index=True)
     )
+    tables["horizon_errors"] = horizon_errors
+    tables["turns"] = turns
 
     grids = {name: getattr(config, name) for name in GRIDS}
     at_edge = [
@@ -598,15 +735,66 @@ def run(config: FishConfig | None = None) -> FishResult:
                 "radii and grouping chosen by leave-one-block-out error on all blocks: the "
                 "final model's zones (BL)"
             ),
+            "heading_error_at": (
+                "forcefit.forecast: the focal fish rolled forward alone from every frame of a "
+                "held-out block by the fold's model (neighbours from the data); mean circular "
+                "error |wrap(predicted - observed heading change)| in radians at each horizon "
+                "(s), 95 % cluster-bootstrap interval (1 s clusters); improvement = inertia's "
+                "error - the model's, paired"
+            ),
+            "turn_accuracy": (
+                "share of rollouts whose predicted heading change over turn_horizon s has the "
+                "sign (left/right) of the observed one; a model predicting no turn (inertia) "
+                "scores 1/2 per rollout, so inertia's accuracy is chance, 0.5; 95 % "
+                "cluster-bootstrap interval"
+            ),
         },
+        "horizons_s": list(config.horizons),
+        "turn_horizon_s": config.turn_horizon,
+        "turn_chance": 0.5,
+        **_horizon_summary(horizon_errors, turns),
     }
+
+    return Recording(label or f"{raw.n_agents} fish", summary, tables, model, arena, blocks, radii, folds,
+                     per_fish, choice, forecasts, horizon_errors, turns)
+
+
+def run(config: FishConfig | None = None) -> FishResult:
+    """Run the fish study (default ``FishConfig()``: the zebrafish into ``results/fish``) and
+    write every figure and table to ``config.out``.
+
+    Raises
+    ------
+    ValueError
+        A setting out of range, or a file or recording the study cannot use (naming it).
+    FileNotFoundError, ModuleNotFoundError
+        No file at ``config.data``; without it, no trajectorytools installed.
+    """
+    config, out, clock = start(FishConfig, config)
+    progress = Progress("fish", config.verbose)
+    result = FishResult(config=config, out=out)
+    path = Path(config.data) if config.data is not None else _bundled_recording()
+    first = analyse(config, path, progress)
+    result.model, result.arena = first.model, first.arena
+    recordings = [first]
+    if config.data is None and config.second:
+        recordings.append(analyse(config, _bundled_recording(SECOND), progress, f"{SECOND} fish"))
+    summary = first.summary
+    if len(recordings) > 1:
+        summary["recordings"] = {r.label: r.summary for r in recordings[1:]}
+    tables, figures = result.tables, result.figures
+    tables.update(first.tables)
+    for r in recordings[1:]:
+        tables.update({f"{_prefix(r)}{name}": table for name, table in r.tables.items()})
 
     with progress.step("figures and tables"):
         for name, fig in (
-            ("arena", arena_figure(blocks, arena, radii["wall_distance"])),
-            ("coefficients", coefficients_figure(model, config.target)),
-            ("errors", errors_figure(folds, per_fish)),
-            ("cutoff", cutoff_figure(choice, "BL")),
+            ("arena", arena_figure(first.blocks, first.arena, first.radii["wall_distance"])),
+            ("coefficients", coefficients_figure(first.model, config.target)),
+            ("errors", errors_figure(first.folds, first.per_fish)),
+            ("cutoff", cutoff_figure(first.choice, "BL")),
+            ("horizon", horizon_figure(recordings)),
+            ("turns", turns_figure(recordings)),
         ):
             figures[name] = _save(fig, out / f"{name}.png")
         for name, table in tables.items():
@@ -616,11 +804,21 @@ def run(config: FishConfig | None = None) -> FishResult:
     summary["seconds"] = round(result.seconds, 2)
     summary["timings_s"] = progress.timings
     summary = json_ready(summary)
-    progress.say(f"held-out directional error: model {model_mean:.4f} ± {model_se:.4f}, inertia only "
-                 f"{base_mean:.4f} ± {base_se:.4f} (mean ± SE over {config.n_blocks} blocks; model better "
-                 f"in {summary['blocks_model_better']} of them)")
-    progress.say(f"radii (BL): {radii}; arena: {arena.shape} {arena.params}")
+    for r in recordings:
+        s = r.summary
+        progress.say(f"{r.label}: held-out directional error: model {s['directional_error_model']:.4f} ± "
+                     f"{s['directional_error_model_se']:.4f}, inertia only {s['directional_error_baseline']:.4f} ± "
+                     f"{s['directional_error_baseline_se']:.4f} (mean ± SE over {config.n_blocks} blocks; model "
+                     f"better in {s['blocks_model_better']} of them)")
+        turn = ", ".join(f"{m} {v['accuracy']:.3f} [{v['low']:.3f}, {v['high']:.3f}]"
+                         for m, v in s["turn_accuracy"].items())
+        progress.say(f"{r.label}: left/right turn over {config.turn_horizon:g} s: {turn}")
+    progress.say(f"radii (BL): {first.radii}; arena: {first.arena.shape} {first.arena.params}")
     return finish(result, summary, report(summary, figures))
+
+
+def _prefix(recording: Recording) -> str:
+    return "fish" + recording.label.split()[0] + "_"
 
 
 def report(summary: dict[str, Any], figures: dict[str, Path]) -> str:
@@ -675,6 +873,28 @@ def report(summary: dict[str, Any], figures: dict[str, Path]) -> str:
     ]
     if coef is not None:
         lines += ["", "Coefficients: " + ", ".join(f"{k} {v:.3f}" for k, v in coef.items()) + "."]
+    recordings = {f"{summary['n_fish']} fish": summary, **summary.get("recordings", {})}
+    lines += ["", "## Over a horizon", "",
+              "Every fish rolled forward alone by each fold's model from every frame of its held-out "
+              "block, the other fish from the data (`forcefit.forecast`). Mean circular error of the "
+              "heading change (degrees, 95 % cluster-bootstrap interval), and the left/right turn over "
+              f"{summary['turn_horizon_s']:g} s (accuracy; chance, and inertia, which never turns, 0.5):", ""]
+    horizons = [f"{h:g}" for h in summary["horizons_s"]]
+    lines += ["| recording | model | " + " | ".join(f"{h} s" for h in horizons) + " | turn accuracy |",
+              "|---|---|" + "---|" * len(horizons) + "---|"]
+    for label, s in recordings.items():
+        for model, at in s["heading_error_at"].items():
+            cells = [f"{np.degrees(at[h]['error']):.1f} [{np.degrees(at[h]['low']):.1f}, "
+                     f"{np.degrees(at[h]['high']):.1f}]" for h in horizons]
+            t = s["turn_accuracy"][model]
+            lines.append(f"| {label} | {model} | " + " | ".join(cells)
+                         + f" | {t['accuracy']:.3f} [{t['low']:.3f}, {t['high']:.3f}] (n {t['n']}) |")
+    for label, s in list(recordings.items())[1:]:
+        lines += ["", f"{label} (`{s['data']}`), one step ahead: model "
+                  f"{pm(s['directional_error_model'], s['directional_error_model_se'])}, inertia only "
+                  f"{pm(s['directional_error_baseline'], s['directional_error_baseline_se'])} "
+                  f"({100 * s['relative_improvement']:.1f} %, better in {s['blocks_model_better']} of "
+                  f"{s['n_blocks']} blocks)."]
     lines += ["", *(f"![{name}]({path.name})" for name, path in figures.items()), ""]
     return "\n".join(lines)
 
