@@ -16,10 +16,18 @@ inertia alone by nested cross-validation over the blocks
 :class:`forcefit.search.RadiusSearch` without the block that scores them; thesis eq. 4.9 one
 step ahead). The final model has the radii chosen on all blocks. ``compare`` also runs the
 other target, wall and arena source, each changed alone (``variants``; not in quick mode).
+Over a horizon (:mod:`forcefit.forecast`): every fold's models (inertia alone, the typed terms
+with the wall, and interaction kernels of :mod:`forcefit.kernels` with the wall) roll each fish
+forward alone from every frame of the held-out block, its neighbours from the data, and are
+scored on the heading change at 0.1-1 s and the left/right turn over 1 s. Without ``--data``
+the study also runs the 15-fish recording of trajectorytools (``second``; not in quick mode).
+``--data`` takes an idtracker.ai file or a bare positions array (``--fps``, ``--body-length``).
 The study follows the contract of :mod:`studies._common`: its command line is made from
 :class:`FishConfig`. Files in ``--out``: ``summary.json``, ``run.json``, ``folds.csv``,
-``per_fish.csv``, ``coefficients.csv``, ``selection.csv``, ``cutoff.csv``, ``arena.png``,
-``coefficients.png``, ``errors.png``, ``cutoff.png``, ``report.md``. The method and the
+``per_fish.csv``, ``coefficients.csv``, ``selection.csv``, ``cutoff.csv``, ``horizon_errors.csv``,
+``turns.csv``, ``kernels.csv`` (the 15-fish recording's with the prefix ``fish15_``), ``arena.png``,
+``coefficients.png``, ``errors.png``, ``cutoff.png``, ``kernels.png``, ``horizon.png``,
+``turns.png``, ``report.md``. The method and the
 results: ``docs/studies/fish.md``.
 """
 
@@ -42,6 +50,7 @@ from forcefit.arena import Arena, estimate_arena, plot_arena
 from forcefit.data import Trajectories, TrajectorySet, from_arrays, read_idtracker
 from forcefit.datasets import zebrafish_path
 from forcefit.forecast import HORIZONS, Forecast, forecast_headings, heading_errors, turn_accuracy
+from forcefit.kernels import Kernel, KernelFit, fit_kernels, kernel_library, plot_kernels
 from forcefit.library import ForceLibrary
 from forcefit.model import ForceModel
 from forcefit.preprocess import (
@@ -51,7 +60,12 @@ from forcefit.preprocess import (
     residual_cutoff,
     to_body_lengths,
 )
-from forcefit.search import BlockDesigns, NestedCrossValidation, RadiusSearch, nested_cross_validation
+from forcefit.search import (
+    BlockDesigns,
+    NestedCrossValidation,
+    RadiusSearch,
+    nested_cross_validation,
+)
 from forcefit.selection import tie_parameters
 from forcefit.splitters import contiguous_blocks
 from forcefit.terms import (
@@ -70,6 +84,7 @@ from studies._common import (
     integer_at_least,
     items_of,
     json_ready,
+    non_negative_int,
     non_negative_number,
     optional,
     positive_number,
@@ -94,8 +109,15 @@ RADII = {
     "synchronisation": "synchronisation__radius",
     "wall_distance": "wall__distance",
 }
-#: the models forecast over a horizon: inertia alone, the typed terms with the wall
-MODELS = ("inertia", "typed")
+#: the models forecast over a horizon: inertia alone, the typed terms with the wall, the kernels
+#: with the wall
+MODELS = ("inertia", "typed", "kernel")
+#: knots (BL) of the fish's kernels (hats; 0 beyond the last): the neighbours' offsets, finer
+#: where zebrafish swim (nearest neighbours at 1-2 BL), and their headings (alignment)
+NEIGHBOUR_KNOTS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+ALIGNMENT_KNOTS = (0.0, 1.0, 2.0, 4.0, 8.0)
+#: smoothness penalties the kernels choose from by cross-validation over blocks
+KERNEL_SMOOTHNESS = (0.001, 0.01, 0.1, 1.0, 10.0)
 #: the second bundled recording (fish in it), run beside the first without --data
 SECOND = 15
 #: the radius grids by name (config field), and the library parameter each one searches
@@ -199,6 +221,33 @@ class Variant:
         return f"{self.target} target, {wall} wall, arena from {self.arena_from}"
 
 
+def fish_kernels() -> list[Kernel]:
+    """The neighbour and alignment kernels of the fish (:mod:`forcefit.kernels`, hat bases)."""
+    return [Kernel("neighbours", NEIGHBOUR_KNOTS), Kernel("alignment", ALIGNMENT_KNOTS)]
+
+
+def fit_kernel_model(
+    config: FishConfig, train: TrajectorySet, arena: Arena, wall_distance: float, approach: bool,
+    n_bootstrap: int = 0,
+) -> tuple[KernelFit, ForceModel]:
+    """The kernels with inertia (the reference), centre attraction and the wall at
+    ``wall_distance``, fitted to the heading of ``train`` (:func:`forcefit.kernels.fit_kernels`,
+    cosine loss as the typed model's; smoothness by leave-one-block-out cross-validation, the
+    bootstrap over blocks), and the fitted ForceModel."""
+    kernels = fish_kernels()
+    typed = [Inertia(), *([CentreAttraction()] if config.centre_attraction else []),
+             arena.term(wall_distance, config.wall_width, approach)]
+    library = kernel_library(kernels, typed)
+    design = library.design(train, "heading", reference="inertia", min_speed=config.min_speed,
+                            min_displacement=config.min_displacement)
+    blocks = np.array([str(i).split("/")[0] for i in design.instance], dtype=object)
+    fit = fit_kernels(design, kernels, smoothness=config.kernel_smoothness, loss="cosine", library=library,
+                      groups=blocks, cv=len(set(blocks)), n_bootstrap=n_bootstrap, seed=0)
+    model = fit.model(library, target="heading", reference="inertia", min_speed=config.min_speed,
+                      min_displacement=config.min_displacement)
+    return fit, model
+
+
 def radius_grid(config: FishConfig) -> list[dict[str, list[float]]]:
     """The search's grid: every radius grid, the attraction's inner edge tied to repulsion."""
     grid = {GRIDS[name]: [float(v) for v in getattr(config, name)] for name in GRIDS}
@@ -297,6 +346,12 @@ class FishConfig(StudyConfig):
         Horizons (s) of the forecasts of the held-out blocks (:mod:`forcefit.forecast`).
     turn_horizon : float, default 1.0
         Horizon (s) of the left/right turn; one of ``horizons``.
+    kernel_bootstrap : int, default 20
+        Bootstrap resamples (of the blocks) for the bands of the kernels fitted on all blocks
+        (quick 5; 0 for none).
+    kernel_smoothness : tuple of float, default (0.001, 0.01, 0.1, 1, 10)
+        Smoothness penalties (second differences) of the kernels, chosen by leave-one-block-out
+        cross-validation within the training blocks (:func:`forcefit.kernels.fit_kernels`).
     repulsion, attraction, synchronisation, wall : tuple of float
         Grids of the repulsion radius (= inner edge of attraction), the outer edge of
         attraction, the synchronisation radius and the wall zone.
@@ -353,6 +408,13 @@ class FishConfig(StudyConfig):
         help=f"forecast horizons, seconds (default {','.join(map(str, HORIZONS))})")
     turn_horizon: float = setting(1.0, metavar="S", check=positive_number,
                                   help="horizon of the left/right turn, seconds (one of --horizons)")
+    kernel_bootstrap: int = setting(20, quick=5, metavar="N", check=non_negative_int,
+                                    help="bootstrap resamples of the blocks for the bands of the final kernels")
+    kernel_smoothness: tuple[float, ...] = setting(
+        KERNEL_SMOOTHNESS, metavar="S1,S2,...", check=positive_numbers,
+        parse=_comma_separated(validation.sequence_of(validation.finite_number), float),
+        help="smoothness penalties of the kernels, chosen by cross-validation over the training blocks "
+             f"(default {','.join(map(str, KERNEL_SMOOTHNESS))})")
     repulsion: tuple[float, ...] = _grid(REPULSION_GRID, "repulsion")
     attraction: tuple[float, ...] = _grid(ATTRACTION_GRID, "attraction")
     synchronisation: tuple[float, ...] = _grid(SYNCHRONISATION_GRID, "synchronisation")
@@ -437,6 +499,19 @@ def errors_figure(folds: pd.DataFrame, per_fish: pd.DataFrame) -> Figure:
 #: colours and labels of the forecast models
 MODEL_STYLE = {"inertia": ("0.5", "inertia only"), "typed": ("tab:blue", "typed terms + wall"),
                "kernel": ("tab:orange", "kernels + wall")}
+
+
+def kernels_figure(recordings: Sequence[Recording]) -> Figure:
+    """The fitted kernels of every recording (all blocks, bootstrap bands over blocks)."""
+    names = [k.name for k in fish_kernels()]
+    fig = Figure(figsize=(4.5 * len(names), 3.4 * len(recordings)))  # plot_kernels lays it out
+    axes = np.atleast_2d(fig.subplots(len(recordings), len(names), squeeze=False))
+    for row, r in zip(axes, recordings, strict=True):
+        plot_kernels(r.kernels.table(), ax=row)
+        for ax, name in zip(row, names, strict=True):
+            what = "> 0 away from neighbours" if name == "neighbours" else "> 0 towards their headings"
+            ax.set(title=f"{r.label}: {name} kernel ({what})", xlabel="distance (BL)")
+    return fig
 
 
 def horizon_figure(recordings: Sequence[Recording]) -> Figure:
@@ -537,6 +612,7 @@ class Recording:
     forecasts: dict[str, Forecast]
     heading_errors: pd.DataFrame
     turns: pd.DataFrame
+    kernels: KernelFit
 
 
 def _held_out(n_blocks: int, train: Sequence[int]) -> list[int]:
@@ -544,15 +620,20 @@ def _held_out(n_blocks: int, train: Sequence[int]) -> list[int]:
 
 
 def horizon_forecasts(
-    config: FishConfig, blocks: list[TrajectorySet], cv: NestedCrossValidation
+    config: FishConfig, designs: BlockDesigns, cv: NestedCrossValidation, variant: Variant, arena: Arena
 ) -> dict[str, Forecast]:
     """Every model of every fold rolled over its held-out block (:func:`forcefit.forecast.forecast_headings`):
-    inertia alone (the fold's baseline) and the typed model with the wall; the fold's forecasts
-    pooled per model."""
+    inertia alone (the fold's baseline), the typed model with the wall, and the kernels with the
+    wall at the typed model's wall distance (both chosen and fitted without the block); the
+    folds' forecasts pooled per model."""
+    blocks = designs.blocks
     tables: dict[str, list[pd.DataFrame]] = {name: [] for name in MODELS}
-    for train, model, baseline in zip(cv.train, cv.models, cv.baselines, strict=True):
+    for train, params, model, baseline in zip(cv.train, cv.params, cv.models, cv.baselines, strict=True):
+        data = designs.data(train)
+        walls = estimate_arena(data, config.arena) if variant.arena_from == "training" else arena  # type: ignore[arg-type]
+        _, kernels = fit_kernel_model(config, data, walls, params["wall__distance"], variant.approach)
         for held in _held_out(len(blocks), train):
-            for name, fitted in (("inertia", baseline), ("typed", model)):
+            for name, fitted in (("inertia", baseline), ("typed", model), ("kernel", kernels)):
                 tables[name].append(forecast_headings(fitted, blocks[held], config.horizons).table)
     return {name: Forecast(pd.concat(t, ignore_index=True), tuple(config.horizons))
             for name, t in tables.items() if t}
@@ -628,8 +709,11 @@ def analyse(config: FishConfig, path: Path, progress: Progress, label: str = "")
         params, grouping = searches[main].best(selection)
         radii = _radii(params)
         model = searches[main].model(params, grouping, every, config.heading_loss)
+    with progress.step(f"{say}fit the kernels on all blocks"):
+        kernel_fit, _ = fit_kernel_model(config, designs.data(every), arena, radii["wall_distance"],
+                                         main.approach, config.kernel_bootstrap)
     with progress.step(f"{say}forecast the held-out blocks over {', '.join(f'{h:g}' for h in config.horizons)} s"):
-        forecasts = horizon_forecasts(config, blocks, main_cv)
+        forecasts = horizon_forecasts(config, designs, main_cv, main, arena)
         horizon_errors = heading_errors(forecasts, reference="inertia", seed=0)
         turns = turn_accuracy(forecasts, config.turn_horizon, seed=0)
 
@@ -658,6 +742,8 @@ def analyse(config: FishConfig, path: Path, progress: Progress, label: str = "")
     )
     tables["horizon_errors"] = horizon_errors
     tables["turns"] = turns
+    tables["kernels"] = kernel_fit.table()
+    zones = kernel_fit.zones()
 
     grids = {name: getattr(config, name) for name in GRIDS}
     at_edge = [
@@ -749,6 +835,12 @@ def analyse(config: FishConfig, path: Path, progress: Progress, label: str = "")
                 "cluster-bootstrap interval"
             ),
         },
+        "kernels": {
+            "knots": {"neighbours": list(NEIGHBOUR_KNOTS), "alignment": list(ALIGNMENT_KNOTS)},
+            "smoothness": kernel_fit.smoothness, "smoothness_grid": list(config.kernel_smoothness),
+            "typed_coefficients": kernel_fit.typed_coef,
+            "zones": zones.drop(columns=["bearing"]).set_index("kernel").to_dict(orient="index"),
+        },
         "horizons_s": list(config.horizons),
         "turn_horizon_s": config.turn_horizon,
         "turn_chance": 0.5,
@@ -756,7 +848,7 @@ def analyse(config: FishConfig, path: Path, progress: Progress, label: str = "")
     }
 
     return Recording(label or f"{raw.n_agents} fish", summary, tables, model, arena, blocks, radii, folds,
-                     per_fish, choice, forecasts, horizon_errors, turns)
+                     per_fish, choice, forecasts, horizon_errors, turns, kernel_fit)
 
 
 def run(config: FishConfig | None = None) -> FishResult:
@@ -793,6 +885,7 @@ def run(config: FishConfig | None = None) -> FishResult:
             ("coefficients", coefficients_figure(first.model, config.target)),
             ("errors", errors_figure(first.folds, first.per_fish)),
             ("cutoff", cutoff_figure(first.choice, "BL")),
+            ("kernels", kernels_figure(recordings)),
             ("horizon", horizon_figure(recordings)),
             ("turns", turns_figure(recordings)),
         ):
@@ -918,7 +1011,8 @@ main = STUDY.main
 reproduce = STUDY.reproduce
 
 
-__all__ = ["STUDY", "FishConfig", "FishResult", "Variant", "fish_library", "headline_rows", "load_recording",
+__all__ = ["STUDY", "FishConfig", "FishResult", "Recording", "Variant", "analyse", "fish_kernels", "fish_library",
+           "fit_kernel_model", "headline_rows", "horizon_forecasts", "load_recording",
            "main", "make_search", "nested", "prepare_blocks", "radius_grid", "report", "reproduce", "run"]
 
 if __name__ == "__main__":  # pragma: no cover

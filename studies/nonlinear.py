@@ -193,7 +193,7 @@ def _store(path: Path, key: dict[str, Any], content: dict[str, Any]) -> None:
 def radii_cell(config: NonlinearConfig, data: TrajectorySet, scan: int, cells: Path) -> dict[str, Any]:
     """One start strategy of the radius search: from the cache, or fitted and cached."""
     key = {"data": _description(config), "starts": config.starts, "seed": config.seed, "scan": scan,
-           "width": WIDTH, "version": 2}
+           "width": WIDTH, "version": 3}
     path = cells / f"radii_scan{scan}_s{config.starts}_seed{config.seed}.json"
     stored = read_cell(path, key)
     if stored is not None:
@@ -210,6 +210,11 @@ def radii_cell(config: NonlinearConfig, data: TrajectorySet, scan: int, cells: P
         "setup_seconds": fit.setup_seconds,
         "starts": json.loads(fit.starts.to_json(orient="records")),
         "coefficients": json.loads(fit.coefficients.to_json(orient="records")),
+        "intervals": json.loads(fit.intervals.to_json(orient="records")),
+        "refinements": json.loads(fit.refinements.to_json(orient="records")),
+        "interval_threshold": fit.threshold,
+        "correlation_time": fit.correlation_time,
+        "profile_seconds": fit.profile_seconds,
     }
     _store(path, key, content)
     return {"key": key, **content, "scan": scan, "cached": False, "seconds": time.perf_counter() - began}
@@ -543,6 +548,19 @@ def run(config: NonlinearConfig | None = None) -> Result:
             "solve_seconds_min": float(np.min(solve_seconds)),
             "solve_seconds_max": float(np.max(solve_seconds)),
             "scan_seconds_median": float(np.median(scan_seconds)) if scan_seconds else math.nan,
+            # profile intervals (F rule with the residuals' correlation time, fit_radii's notes)
+            "intervals": {
+                str(scan): {row["radius"]: {k: row[k] for k in ("low", "high", "identified", "unbounded")}
+                            for row in fits[scan]["intervals"]}
+                for scan in config.scans
+            },
+            "profile_restarts": {str(scan): len(fits[scan]["refinements"]) for scan in config.scans},
+            "objective_before_restarts": {
+                str(scan): (fits[scan]["refinements"][0]["rss_from"] if fits[scan]["refinements"]
+                            else fits[scan]["objective"])
+                for scan in config.scans
+            },
+            "objective": {str(scan): fits[scan]["objective"] for scan in config.scans},
         },
         "matching": {
             "train": list(train.instances),

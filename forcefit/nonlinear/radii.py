@@ -640,6 +640,14 @@ def residual_correlation_time(
     return tau
 
 
+def _crossing(values: FloatArray, rss: FloatArray, threshold: float, i: int, j: int) -> float:
+    """Where the profile crosses the threshold between ``values[i]`` (above) and ``values[j]``."""
+    if not np.isfinite(rss[i]):
+        return float(values[j])
+    w = (threshold - rss[j]) / (rss[i] - rss[j])
+    return float(values[j] + w * (values[i] - values[j]))
+
+
 def _intervals(
     problem: _VelocityProblem,
     radii: FloatArray,
@@ -667,21 +675,14 @@ def _intervals(
         inside = np.isfinite(rss) & (rss <= threshold)
         first, last = int(np.argmax(inside)), len(inside) - 1 - int(np.argmax(inside[::-1]))
 
-        def crossing(i: int, j: int) -> float:
-            # where the profile crosses the threshold between values[i] (outside) and values[j]
-            if not np.isfinite(rss[i]):
-                return float(values[j])
-            w = (threshold - rss[j]) / (rss[i] - rss[j])
-            return float(values[j] + w * (values[i] - values[j]))
-
         open_low = bool(values[first] <= low)
         open_high = bool(values[last] >= high)
         records.append(
             {
                 "radius": name,
                 "value": float(radii[k]),
-                "low": low if open_low else crossing(first - 1, first),
-                "high": high if open_high else crossing(last + 1, last),
+                "low": low if open_low else _crossing(values, rss, threshold, first - 1, first),
+                "high": high if open_high else _crossing(values, rss, threshold, last + 1, last),
                 "identified": not (open_low or open_high),
                 "unbounded": ("both" if open_low and open_high else "below" if open_low
                               else "above" if open_high else ""),
@@ -753,6 +754,8 @@ class RadiiFit:
         The intervals' confidence level.
     profile_seconds : float
         Time of the profile sweeps, restarts and intervals.
+    margin : float
+        The smallest gap kept between ordered radii.
     """
 
     radii: dict[str, float]
@@ -774,6 +777,7 @@ class RadiiFit:
     correlation_time: float = math.nan
     level: float = 0.95
     profile_seconds: float = 0.0
+    margin: float = 0.0
     _problem: Any = field(default=None, repr=False, compare=False)
 
     @property
@@ -811,12 +815,12 @@ class RadiiFit:
         -------
         DataFrame
             Columns ``name`` (the radius value) and ``rss``; values that break the ordering
-            constraint are left out.
+            constraint of the fit (``inner + margin <= outer``) are left out.
         """
         problem: _VelocityProblem | None = self._problem
         if problem is None:
             raise ValueError("this RadiiFit keeps no problem to profile (it was not made by fit_radii)")
-        return _profile(problem, self.radii, name, values)
+        return _profile(problem, self.radii, name, values, self.margin)
 
 
 def _profile(
@@ -824,7 +828,10 @@ def _profile(
     radii: Mapping[str, float],
     name: str,
     values: Sequence[float] | FloatArray,
+    margin: float | None = None,
 ) -> pd.DataFrame:
+    """The profile along ``name``; values with ``inner >= outer`` (``inner + margin > outer``
+    with a margin) are left out."""
     if name not in problem.names:
         raise ValueError(f"name must be one of the fitted radii {problem.names}, got {name!r}")
     missing = sorted(set(problem.names) - set(radii))
@@ -836,7 +843,9 @@ def _profile(
     records = []
     for v in values:
         trial = dict(radii, **{name: float(v)})
-        if any(trial[i] >= trial[o] for i, o in problem.ordered()):
+        if margin is None and any(trial[i] >= trial[o] for i, o in problem.ordered()):
+            continue
+        if margin is not None and any(trial[i] + margin > trial[o] for i, o in problem.ordered()):
             continue
         _, _, rss = problem.nnls([trial[n] for n in problem.names])
         records.append((float(v), rss))
@@ -1177,6 +1186,7 @@ def fit_radii(
         correlation_time=tau,
         level=level,
         profile_seconds=profile_seconds,
+        margin=margin,
         _problem=problem,
     )
 

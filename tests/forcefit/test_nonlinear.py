@@ -155,6 +155,53 @@ def test_fit_radii_profile_has_its_minimum_at_the_fit(noise_free):
         fit.profile("wall", values)
 
 
+def test_fit_radii_restarts_from_profile_points_until_none_is_lower(small_noisy):
+    """From a bad start IPOPT stops where a one-radius profile is far lower; the fit goes on."""
+    data, truth = small_noisy
+    start = {"repulsion": 1.0, "attraction": 14.0, "herder": 19.0, "synchronisation": 2.0}
+    fit = fit_radii(data, starts=[start], scan=0)
+    steps = fit.refinements
+    assert len(steps) >= 1 and (steps["rss"] < steps["rss_from"]).all()
+    assert steps["rss_from"].iloc[0] == pytest.approx(fit.starts["rss"].iloc[0])
+    assert fit.objective < 0.5 * fit.starts["rss"].iloc[0]  # 12.8 against 36.8 at IPOPT's stop
+    assert fit.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    # no profile through the returned optimum finds a lower objective (beyond IPOPT's tolerance,
+    # tol = 1e-8 on RSS / n_rows: a flat profile, synchronisation's above 10.5, stays level)
+    floor = fit.objective - 1e-8 * fit.n_rows
+    for name, (low, high) in fit.bounds.items():  # the fit's own profiles, and others between
+        assert fit.profiles[name]["rss"].min() >= floor, name
+        profile = fit.profile(name, np.arange(low + 0.25, high, 1.0))
+        assert profile["rss"].min() >= floor, name
+    # every radius has a profile interval around it; the zones the data see are identified
+    table = fit.intervals.set_index("radius")
+    assert list(table.index) == list(fit.radii)
+    assert (table["low"] <= table["value"]).all() and (table["value"] <= table["high"]).all()
+    for name in ("repulsion", "herder"):
+        assert table.loc[name, "identified"] and abs(fit.radii[name] - truth.radii[name]) < 0.25
+        assert table.loc[name, "low"] <= truth.radii[name] <= table.loc[name, "high"]
+    assert fit.identified == dict(table["identified"])
+    assert 1.0 <= fit.correlation_time < 50 and fit.objective < fit.threshold < 1.1 * fit.objective
+
+
+def test_a_flat_profile_is_flagged_not_identified():
+    """Mares that ignore attraction: its radius moves nothing, the data do not identify it."""
+    from forcefit.synthetic import DEFAULT_COEFFICIENTS
+
+    coefficients = DEFAULT_COEFFICIENTS.copy()
+    coefficients[:, 3] = 0.0  # no mare is attracted
+    data, truth = synthetic_harem(
+        n_instances=2, durations=[4.0, 4.0], spreads=[5.0, 12.0], seed=1, coefficients=coefficients,
+        process_noise=0.0, measurement_noise=0.0, smoothing_cutoff=0, resting_probability=0.0,
+    )
+    fit = fit_radii(data, starts=[truth.radii], scan=0, refine=0)
+    table = fit.intervals.set_index("radius")
+    assert not table.loc["attraction", "identified"]
+    assert table.loc["attraction", "unbounded"] == "both"
+    assert table.loc["attraction", "low"] == table.loc["attraction", "feasible_low"]
+    assert table.loc["attraction", "high"] == table.loc["attraction", "feasible_high"] == 15.0
+    assert table.loc["herder", "identified"]
+
+
 def test_fit_radii_specific_grouping_and_bounds(noise_free):
     data, truth = noise_free
     bounds = {"herder": (8.0, 10.0), "synchronisation": (9.0, 11.0)}

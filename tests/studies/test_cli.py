@@ -90,7 +90,9 @@ ADDED = {
         "--hidden-layer-sizes UNITS [UNITS ...]", "--dagger-rounds DAGGER_ROUNDS", "--dagger-episodes DAGGER_EPISODES",
         "--dagger-epochs DAGGER_EPOCHS", "--limit-test-sizes [N ...]", "--limit-encoding {thesis,relative}",
     ],
-    "fish": ["--quick", "--min-displacement BL", "--min-activity MIN_ACTIVITY", "--n-jobs N_JOBS"],
+    "fish": ["--quick", "--min-displacement BL", "--min-activity MIN_ACTIVITY", "--n-jobs N_JOBS", "--no-second",
+             "--horizons S1,S2,...", "--turn-horizon S", "--kernel-bootstrap N",
+             "--kernel-smoothness S1,S2,..."],
 }
 
 #: the Config of an empty command line, before the conversion (the old parsers' defaults)

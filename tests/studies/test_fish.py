@@ -87,6 +87,10 @@ def test_the_study_s_search_fits_what_forcemodel_fits(ring_blocks, target, arena
 def test_config_names_the_bad_setting():
     with pytest.raises(ValueError, match="n_blocks must be an integer >= 3, got 2"):
         FishConfig(n_blocks=2).validate()
+    with pytest.raises(ValueError, match=r"turn_horizon must be one of the horizons \[0.1, 0.5\], got 1"):
+        FishConfig(horizons=(0.1, 0.5)).validate()
+    with pytest.raises(ValueError, match=r"horizons must be a non-empty sequence of positive"):
+        FishConfig(horizons=(0.0, 1.0)).validate()
     with pytest.raises(ValueError, match=r"groupings must be a non-empty sequence of values among \['shared', 'pooled'\]"):
         FishConfig(groupings=("per-fish",)).validate()
     with pytest.raises(ValueError, match=r"wall must be a non-empty sequence of positive .*numbers, got \(0.5, -1.0\)"):
@@ -110,7 +114,7 @@ def test_the_command_line_refuses_what_it_cannot_parse(capsys):
 
 
 def test_quick_mode_drops_the_comparison_variants_and_the_headline_reads_the_summary():
-    assert FishConfig(quick=True).effective() == FishConfig(compare=False)
+    assert FishConfig(quick=True).effective() == FishConfig(compare=False, second=False, kernel_bootstrap=5)
     assert fish.headline_rows({"directional_error_model": 0.0114, "directional_error_baseline": 0.0119,
                                "blocks_model_better": 4, "n_blocks": 5}) == [
         ("zebrafish held-out directional error, model vs inertia only", "not in the thesis",
@@ -126,7 +130,11 @@ def test_a_bad_file_gives_a_clear_error(tmp_path, capsys):
     assert "positions.csv' is not an idtracker.ai" in capsys.readouterr().err
     array = tmp_path / "array.npy"
     np.save(array, np.zeros((50, 3, 2)))
-    with pytest.raises(ValueError, match="expected idtracker.ai's trajectories dictionary"):
+    with pytest.raises(ValueError, match=r"array.npy is a bare positions array \(50, 3, 2\), without a frame rate "
+                                         r"or a body length: give --fps and --body-length PX"):
+        fish.load_recording(array, fps=25.0)
+    np.save(array, np.zeros((50, 3)))
+    with pytest.raises(ValueError, match=r"array of shape \(50, 3\); a positions array must have shape"):
         fish.load_recording(array)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         fish.load_recording(tmp_path / "missing.npy")
@@ -154,14 +162,34 @@ def test_missing_trajectorytools_says_what_to_install(monkeypatch):
 
 
 # -- end to end -----------------------------------------------------------------------------------
+def test_a_bare_positions_array_reads_as_its_idtracker_file(tmp_path):
+    ring = _ring()
+    np.save(tmp_path / "ring.npy", ring, allow_pickle=True)
+    np.save(tmp_path / "bare.npy", ring["trajectories"])
+    from_file = fish.load_recording(tmp_path / "ring.npy")
+    bare = fish.load_recording(tmp_path / "bare.npy", fps=ring["frames_per_second"],
+                               body_length=ring["body_length"])
+    np.testing.assert_array_equal(bare.positions, from_file.positions)
+    assert (bare.fps, bare.body_length, bare.units, bare.n_agents) == (25.0, 20.0, "px", 4)
+
+
 def test_any_idtracker_file_runs_from_the_command_line(tmp_path):
     path = tmp_path / "ring.npy"
     np.save(path, _ring(), allow_pickle=True)
     out = tmp_path / "out"
     status = fish.main(["--data", str(path), "--out", str(out), "--quiet", "--no-compare",
-                        *SMALL_GRID])
+                        *SMALL_GRID, "--horizons", "0.2,1", "--kernel-bootstrap", "0",
+                        "--kernel-smoothness", "0.1"])
     assert status == 0
     summary = json.loads((out / "summary.json").read_text())
+    # the horizon forecasts of every model, and the turn over 1 s
+    assert set(summary["heading_error_at"]) == set(summary["turn_accuracy"]) == {"inertia", "typed", "kernel"}
+    assert set(summary["heading_error_at"]["typed"]) == {"0.2", "1"}
+    assert summary["turn_accuracy"]["inertia"]["accuracy"] == 0.5  # inertia never turns
+    assert summary["heading_error_at"]["inertia"]["1"]["improvement"] == 0.0
+    assert set(summary["kernels"]["zones"]) == {"neighbours", "alignment"}
+    for name in ("horizon", "turns", "kernels"):
+        assert (out / f"{name}.png").stat().st_size > 0
     assert summary["arena"]["shape"] == "circle"  # a ring: the circle is the smaller enclosure
     np.testing.assert_allclose(
         [summary["arena"][k] for k in ("centre_x", "centre_y")], [20.0, 15.0], atol=0.3
@@ -174,7 +202,7 @@ def test_any_idtracker_file_runs_from_the_command_line(tmp_path):
 
 def test_zebrafish_study_beats_inertia_on_held_out_blocks(tmp_path):
     pytest.importorskip("trajectorytools")
-    result = fish.run(FishConfig(out=tmp_path, compare=False, verbose=False))
+    result = fish.run(FishConfig(out=tmp_path, compare=False, second=False, verbose=False))
     summary = json.loads((tmp_path / "summary.json").read_text())
     for key in ("directional_error_model", "directional_error_baseline", "radii", "arena",
                 "body_length_px", "cutoff_hz", "folds"):
