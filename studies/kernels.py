@@ -6,9 +6,12 @@
 
 The thesis's mare model assumes its zones (repulsion within 4 BL, attraction to 7, the
 stallion's reach 9); a kernel (:mod:`forcefit.kernels`) assumes no shape: the strength of each
-interaction is a function of distance on hat functions every ``--harem-spacing`` BL, fitted with
-a second-difference smoothness penalty whose weight grouped cross-validation chooses (whole
-instances held out), with bootstrap bands over instances. Two data sets whose truth is known:
+interaction is a function of distance on a basis (``--basis``, steps by default: piecewise
+constant, as the true zones are) every ``--harem-spacing`` BL, fitted with a roughness penalty,
+squared second differences or the total variation, whose kind and weight grouped
+cross-validation chooses (whole instances held out; second differences ring past a hard edge,
+the total variation keeps the jump), with bootstrap bands over instances. Two data sets whose
+truth is known:
 
 **Synthetic harem** (:func:`forcefit.synthetic.harem`, hard zones at 4/7/9/10 BL, every mare
 with the same coefficients so that one kernel is the truth): a herder kernel (to 16 BL) and a
@@ -19,12 +22,14 @@ held out; the held-out RMSE of the kernel model stands beside that of the typed 
 true radii (:func:`forcefit.library.harem`) fitted on the same instances.
 
 **Dogsim's sheep** (:func:`dogsim.datasets.herding_trajectories`, Strömbom's r_a = 2, r_s = 65):
-a neighbour kernel (to 6 m) and a dog kernel (to ``--sheep-dog-range``, 100 m) beside typed inertia (the reference,
-coefficient 1) and centre attraction, heading target, the cosine loss (``loss="cosine"``: the
+a neighbour kernel (to 6 m), a dog kernel and a centre kernel (the centre attraction as a
+function of the dog's distance: a dogsim sheep is attracted to the centre only while the dog is
+within r_s) to ``--sheep-dog-range`` (100 m), beside typed inertia (the reference, coefficient
+1), heading target, the cosine loss (``loss="cosine"``: the
 linear heading fit is biased by noisy headings, as the sheep_recovery study shows), beside the
 typed Strömbom model with the true radii fitted the same way (:class:`forcefit.model.ForceModel`
-with ``heading_loss="cosine"``). True kernels, relative to inertia: rho_a/h = 4 within 2 m and
-rho_s/h = 2 within 65 m.
+with ``heading_loss="cosine"``). True kernels, relative to inertia: rho_a/h = 4 within 2 m,
+rho_s/h = 2 within 65 m, and c/h = 2.1 within 65 m of the dog.
 
 Each kernel is read back into zones (:func:`forcefit.kernels.kernel_zones`, tolerance 10 % of
 its peak, bootstrap bands counted): where it changes sign, where its first zone ends and where
