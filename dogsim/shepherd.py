@@ -186,8 +186,22 @@ def perceive(sheep: FlockArray, dog: EpisodeVectors, visible: BoolArray) -> Perc
     return Perception(centre, furthest, furthest_distance, np.sqrt(near.min(axis=1)), count)
 
 
-def search_targets(dog: EpisodeVectors, search: EpisodeVectors, orbit: float, speed: float) -> EpisodeVectors:
-    """Where a dog that sees no sheep heads: for ``search``, and within ``orbit`` of it, round it.
+def search_targets(
+    dog: EpisodeVectors,
+    search: EpisodeVectors,
+    orbit: float,
+    speed: float,
+    steps: np.ndarray | None = None,
+    reach: float | None = None,
+) -> EpisodeVectors:
+    """Where a dog that sees no sheep heads: round ``search``, on a circle that sweeps out and in.
+
+    The dog walks anticlockwise round the circle of radius ``rho(t)`` about ``search``: its
+    target is the point of that circle one step (``speed``) ahead of the dog's own angle, so a
+    dog outside the circle closes in on it and one inside moves out. ``rho(t)^2`` goes from
+    ``(orbit / 2)^2`` to ``reach^2`` and back, at the rate ``orbit * speed / pi`` per step: walking
+    round at ``speed``, the circle widens (then narrows) by about ``orbit`` per turn, a spiral
+    whose turns are one vision radius apart, starting with the search point itself in sight.
 
     Parameters
     ----------
@@ -195,20 +209,37 @@ def search_targets(dog: EpisodeVectors, search: EpisodeVectors, orbit: float, sp
     search : ndarray of shape (n_rows, 2) or (2,)
         The point it looks round (the centre of the flock's start square, in the controllers).
     orbit : float
-        Radius within which it walks round the point (anticlockwise) instead of towards it.
+        The spacing of the spiral's turns (the vision radius); its smallest radius is half this.
     speed : float
-        Its step: the round point is one step ahead along the tangent.
+        The dog's step.
+    steps : ndarray of int, shape (n_rows,), optional
+        The time t of each row (the episode's steps); 0 when not given.
+    reach : float, optional
+        The spiral's largest radius; default ``4 orbit``.
 
     Returns
     -------
     ndarray of shape (n_rows, 2)
+
+    Examples
+    --------
+    A dog 50 m east of the search point at t = 0 with an orbit of 20 heads west, for the circle
+    of radius 10:
+
+    >>> import numpy as np
+    >>> search_targets(np.array([[150.0, 100.0]]), np.array([100.0, 100.0]), 20.0, 1.5).round(2)
+    array([[109.01,   4.34]])
     """
     look = np.broadcast_to(np.asarray(search, dtype=float), dog.shape)
     away = dog - look
-    radius = np.sqrt(np.einsum("bk,bk->b", away, away))
-    tangent = unit_vectors(np.stack([-away[:, 1], away[:, 0]], axis=1), radius)
-    tangent[radius == 0.0] = (1.0, 0.0)
-    return np.where((radius > orbit)[:, None], look, dog + speed * tangent)
+    t = np.zeros(dog.shape[0]) if steps is None else np.asarray(steps, dtype=float)
+    inner = 0.5 * orbit
+    outer = max(4.0 * orbit if reach is None else float(reach), inner)
+    span = outer * outer - inner * inner
+    phase = np.mod(orbit * speed * t / math.pi, 2.0 * span) if span > 0 else np.zeros_like(t)
+    radius = np.sqrt(inner * inner + np.where(phase < span, phase, 2.0 * span - phase))
+    angle = np.arctan2(away[:, 1], away[:, 0]) + speed / radius
+    return look + radius[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
 
 
 def heuristic_targets(
@@ -371,6 +402,8 @@ class HeuristicDog:
         visible: BoolArray | None = None,
         search: EpisodeVectors | None = None,
         orbit: float = 10.0,
+        steps: np.ndarray | None = None,
+        reach: float | None = None,
     ) -> DogCommand:
         """The heuristic's move in every episode, from positions.
 
@@ -387,12 +420,16 @@ class HeuristicDog:
         visible : ndarray of bool, shape (n_episodes, n_sheep) or (n_episodes, n_dogs, n_sheep), optional
             The sheep each dog sees (:func:`sight`); None: all. The centre, the furthest sheep,
             N (in f_N and the driving offset) and the stop rule are then those of the sheep
-            seen. A dog that sees none searches: it heads for ``search``, and within ``orbit``
-            of it walks round it (anticlockwise).
+            seen. A dog that sees none searches (:func:`search_targets`): it walks round
+            ``search`` on a circle that widens with time.
         search : ndarray of shape (n_episodes, 2) or (2,), optional
             Where a dog that sees no sheep looks for them (default: where it stands).
         orbit : float, default 10.0
-            Radius of the search round ``search``.
+            First radius of the search circle and the spacing of its turns.
+        steps : ndarray of int, shape (n_episodes,), optional
+            The episodes' time, which sets the search circle (0 when not given).
+        reach : float, optional
+            The search circle's largest radius (:func:`search_targets`).
 
         Returns
         -------
@@ -409,6 +446,7 @@ class HeuristicDog:
                 r_a=r_a, dog_speed=dog_speed,
                 visible=None if visible is None else np.asarray(visible).reshape(n * k, -1),
                 search=rows(None if search is None else np.asarray(search, dtype=float)), orbit=orbit,
+                steps=None if steps is None else np.repeat(np.asarray(steps), k), reach=reach,
             )
             return DogCommand(*(None if a is None else a.reshape(n, k, *a.shape[1:]) for a in (
                 command.displacement, command.direction, command.collecting, command.target, command.searching)))
@@ -432,7 +470,7 @@ class HeuristicDog:
             target = np.where(collecting[:, None], collect_point, drive_point)
             searching = seen.count == 0
             if searching.any():
-                search_point = search_targets(dog, dog if search is None else search, orbit, speed)
+                search_point = search_targets(dog, dog if search is None else search, orbit, speed, steps, reach)
                 target = np.where(searching[:, None], search_point, target)
             nearest = seen.nearest_distance
         offset = target - dog
@@ -450,7 +488,8 @@ class HeuristicDog:
         :meth:`move` on the state's sheep, dogs and goal, with its configuration's ``r_a`` and
         ``dog_speed``. With several dogs every dog runs the heuristic on its own (the naive
         strategy); with limited vision each uses the sheep it sees (``state.visible``) and
-        searches round the centre of the flock's start square, within the vision radius of it.
+        searches round the centre of the flock's start square on a widening circle
+        (:func:`search_targets`, the vision radius as ``orbit``).
         """
         config = state.config
         visible = getattr(state, "visible", None)
@@ -458,12 +497,11 @@ class HeuristicDog:
         if visible is None and (dogs is None or dogs.shape[1] == 1):
             return self.move(state.sheep, state.dog, state.goal, r_a=config.flock.r_a, dog_speed=config.dog_speed)
         one = dogs.shape[1] == 1
-        low, high = config.flock.start_square(state.sheep.shape[1])
+        search, orbit, reach = _search_settings(state)
         return self.move(
             state.sheep, dogs[:, 0] if one else dogs, state.goal, r_a=config.flock.r_a, dog_speed=config.dog_speed,
             visible=None if visible is None else (visible[:, 0] if one else visible),
-            search=np.full(2, 0.5 * (low + high)),
-            orbit=config.vision_radius if config.vision_radius is not None else 10.0,
+            search=search, orbit=orbit, steps=state.steps, reach=reach,
         )
 
     __call__ = command
@@ -556,12 +594,15 @@ def outrun(
     return np.where(blocked[..., None], way, targets)
 
 
-def _search_settings(state: HerdView) -> tuple[EpisodeVectors, float]:
-    """The search point (the start square's centre) and orbit (the vision radius, else 10)."""
+def _search_settings(state: HerdView) -> tuple[EpisodeVectors, float, float]:
+    """The search of the controllers: round the centre of the flock's start square, turns one
+    vision radius apart (10 without one), out to the start square's half diagonal plus r_s
+    (how far a flock disturbed by a dog it cannot see may have gone)."""
     config = state.config
     low, high = config.flock.start_square(state.sheep.shape[1])
     orbit = config.vision_radius if getattr(config, "vision_radius", None) is not None else 10.0
-    return np.full(2, 0.5 * (low + high)), float(orbit)
+    reach = (high - low) / math.sqrt(2.0) + config.flock.r_s
+    return np.full(2, 0.5 * (low + high)), float(orbit), float(reach)
 
 
 def _stepped(dog, target, speed, stop, nearest, collecting, driving, searching=None) -> DogCommand:
@@ -704,9 +745,9 @@ class CooperativeDogs:
         target = outrun(dogs, target, centre, clearance, self.outrun_step)
         searching = np.broadcast_to((count == 0)[:, None], (n, k))
         if searching.any():
-            search, orbit = _search_settings(state)
-            look = search_targets(dogs.reshape(-1, 2), search, orbit, speed).reshape(n, k, 2)
-            target = np.where(searching[..., None], look, target)
+            search, orbit, reach = _search_settings(state)
+            look = search_targets(dogs.reshape(-1, 2), search, orbit, speed, np.repeat(state.steps, k), reach)
+            target = np.where(searching[..., None], look.reshape(n, k, 2), target)
         to_dog = sheep[:, None, :, :] - dogs[:, :, None, :]
         d2 = np.einsum("bdnk,bdnk->bdn", to_dog, to_dog)
         if visible is not None:

@@ -82,6 +82,7 @@ STUDIES: dict[str, Study] = {
     "bc_learning_curve": Study("studies.bc_learning_curve:reproduce", "§3.3: Figs. 3.2-3.3"),
     "bc_generalisation": Study("studies.bc_generalisation:reproduce", "§3.4: Figs. 3.4-3.6"),
     "bc_curriculum": Study("studies.bc_curriculum:reproduce", "beyond: chapter 3's own setup, curriculum learning"),
+    "large_flocks": Study("studies.large_flocks:reproduce", "§5.2: large flocks, several dogs, limited vision"),
     "performance": Study("studies.performance:reproduce", "the toolkit's speed against its targets"),
 }
 
