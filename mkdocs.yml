@@ -62,6 +62,7 @@ nav:
       - bc_learning_curve: studies/bc_learning_curve.md
       - bc_generalisation: studies/bc_generalisation.md
       - bc_curriculum: studies/bc_curriculum.md
+      - large_flocks: studies/large_flocks.md
       - performance: studies/performance.md
   - API reference:
       - forcefit:

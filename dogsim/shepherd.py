@@ -228,7 +228,7 @@ def search_targets(
 
     >>> import numpy as np
     >>> search_targets(np.array([[150.0, 100.0]]), np.array([100.0, 100.0]), 20.0, 1.5).round(2)
-    array([[109.01,   4.34]])
+    array([[109.89, 101.49]])
     """
     look = np.broadcast_to(np.asarray(search, dtype=float), dog.shape)
     away = dog - look

@@ -167,9 +167,15 @@ def test_a_dog_with_limited_vision_herds_what_it_sees_and_searches_when_it_sees_
     blind = state_of(sheep[0], [10.0, 290.0], config)
     command = HeuristicDog().command(blind)
     assert command.searching[0]
-    np.testing.assert_allclose(command.target[0], [112.5, 112.5])  # the start square's centre
-    near = state_of(sheep[0], [112.5, 122.5], config)  # within the orbit: walk round it
-    np.testing.assert_allclose(HeuristicDog().command(near).displacement[0], [-1.5, 0.0])
+    # at t = 0 it heads for the circle of radius vision / 2 round the start square's centre
+    assert np.linalg.norm(command.target[0] - [112.5, 112.5]) == pytest.approx(10.0)
+    near = state_of(sheep[0], [112.5, 122.5], config)  # on that circle: walk round it
+    step = HeuristicDog().command(near).displacement[0]
+    assert np.linalg.norm(step) == pytest.approx(1.5, abs=0.01) and step[0] < -1.4
+    later = HeuristicDog().command(
+        HerdingState.from_arrays(sheep, np.array([[10.0, 290.0]]), config=config, steps=np.array([200]))
+    )
+    assert np.linalg.norm(later.target[0] - [112.5, 112.5]) > 30.0  # the circle has widened
     cone = sight(sheep, np.array([[[90.0, 100.0]]]), np.array([[[-1.0, 0.0]]]), 20.0, view_angle=90.0)
     assert not cone.any()  # looking away, the dog sees nothing
 
