@@ -425,10 +425,13 @@ def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
     return rows
 
 
-#: the reduced sizes of ``python -m studies reproduce --quick`` (``make run``)
+#: the reduced sizes of ``python -m studies reproduce --quick`` (``make run``): a smoke run of the
+#: pipeline (chapter 2, the relative encoding, one schedule, 10 demonstrations, 20 episodes at 25
+#: and 70 sheep), kept small so that ``make run`` stays within its budget; the full sizes are the
+#: defaults
 REDUCED = {
-    "setups": ("chapter2",), "encodings": ("relative",), "curve_demos": (5, 20), "test_sizes": (5, 25, 70, 100),
-    "budget": 20, "schedules": ("5,10,25",), "dagger_rounds": 0, "eval_episodes": 20, "heuristic_sizes": (25,),
+    "setups": ("chapter2",), "encodings": ("relative",), "curve_demos": (5,), "test_sizes": (25, 70),
+    "budget": 10, "schedules": ("5,10,25",), "dagger_rounds": 0, "eval_episodes": 20, "heuristic_sizes": (25,),
 }
 
 #: the study's definition: its command line and ``python -m studies reproduce`` entry
