@@ -29,9 +29,10 @@ dog within r_s, or a grazing draw) have their forces computed, the others stand 
 reference.
 
 Where it applies (:func:`fused_applies`): numba is installed, any number of dogs (the dog
-repulsion summed over the dogs in order, as the reference sums it), the Strömbom terms alone
-(no fence, obstacles or extra sheep terms) with attraction to the global centre of mass
-(``FlockParams(n_neighbours=None)``, the thesis's). :func:`run_heuristic` also needs the thesis's
+repulsion summed over the dogs in order, as the reference sums it), the Strömbom terms with
+or without the fence and obstacles of :class:`~dogsim.flock.FlockParams` (added after
+``rho_a R_a``, in the reference's order), no extra sheep terms, attraction to the global
+centre of mass (``FlockParams(n_neighbours=None)``, the thesis's). :func:`run_heuristic` also needs the thesis's
 chapter 2 episode (:func:`heuristic_applies`: full vision, one goal, success or time alone, one
 step per decision). Elsewhere the reference step runs. :class:`~dogsim.env.HerdingSimulation` and
 :func:`~dogsim.runner.run` take ``engine="auto" | "fused" | "reference"`` (:data:`ENGINES`);
@@ -67,8 +68,9 @@ _MAX_CELLS_PER_AXIS = 1_000_000
 #: cells are this much larger than r_a, so that rounding never splits a pair over two cells
 _CELL_MARGIN = 1e-8
 
-# indices of the sheep parameters in the array the kernels take
-_R2, _CELL, _RS, _H, _C, _RHO_A, _RHO_S, _E, _DELTA, _P = range(10)
+# indices of the sheep parameters in the array the kernels take; the obstacles follow as
+# (x, y, radius) triples from _OBSTACLES on
+_R2, _CELL, _RS, _H, _C, _RHO_A, _RHO_S, _E, _DELTA, _P, _RHO_W, _WALL, _FENCE, _OBSTACLES = range(14)
 
 
 def fused_applies(config: Any) -> str | None:
@@ -77,8 +79,9 @@ def fused_applies(config: Any) -> str | None:
     Parameters
     ----------
     config : HerdingConfig
-        The fused step holds the thesis's sheep: one dog, the Strömbom terms alone (no fence,
-        obstacles or extra terms), attraction to the global centre of mass.
+        The fused step holds the Strömbom terms with any number of dogs, the fence and the
+        obstacles of ``config.flock`` (no extra sheep terms), attraction to the global centre
+        of mass.
 
     Returns
     -------
@@ -90,8 +93,6 @@ def fused_applies(config: Any) -> str | None:
         return "the fused step needs numba (pip install numba)"
     if flock.n_neighbours is not None:
         return "the fused step has no local centre of mass (FlockParams(n_neighbours=...))"
-    if getattr(flock, "fence", None) is not None or getattr(flock, "obstacles", ()):
-        return "the fused step has no fence or obstacles"
     if getattr(config, "sheep_terms", ()):
         return "the fused step has the Strömbom terms alone (no sheep_terms)"
     return None
@@ -134,9 +135,12 @@ def resolve_engine(engine: str, config: Any) -> str:
 
 
 def sheep_parameters(params: FlockParams) -> np.ndarray:
-    """The sheep's parameters as the kernels read them (one float64 array)."""
+    """The sheep's parameters as the kernels read them (one float64 array).
+
+    The fence's side is -1 without a fence; the obstacles' (x, y, radius) follow in order.
+    """
     r_a = float(params.r_a)
-    values = [0.0] * 10
+    values = [0.0] * _OBSTACLES
     values[_R2] = squared_threshold(r_a)
     values[_CELL] = r_a * (1.0 + _CELL_MARGIN)
     values[_RS] = float(params.r_s)
@@ -147,6 +151,11 @@ def sheep_parameters(params: FlockParams) -> np.ndarray:
     values[_E] = float(params.e)
     values[_DELTA] = float(params.delta)
     values[_P] = float(params.p)
+    values[_RHO_W] = float(params.rho_w)
+    values[_WALL] = float(params.wall_distance)
+    values[_FENCE] = -1.0 if params.fence is None else float(params.fence)
+    for x, y, radius in params.obstacles:
+        values += [float(x), float(y), float(radius)]
     return np.array(values)
 
 
@@ -171,8 +180,7 @@ def sheep_step(
         The step's uniform draws in [0, 1): column 0 the noise angle over 2 pi, column 1 the
         grazing draw (:func:`dogsim.flock.noise_from_uniforms`).
     params : FlockParams
-        With ``n_neighbours=None``, no fence and no obstacles (:func:`fused_applies`): they are
-        not read here.
+        With ``n_neighbours=None`` (:func:`fused_applies`); its fence and obstacles are applied.
 
     Returns
     -------
@@ -513,6 +521,10 @@ if HAVE_NUMBA:
         delta = prm[_DELTA]
         p = prm[_P]
         r2 = prm[_R2]
+        rho_w = prm[_RHO_W]
+        wall = prm[_WALL]
+        fence = prm[_FENCE]
+        n_obstacles = (prm.shape[0] - _OBSTACLES) // 3
         two_pi = 2.0 * np.pi
         n_dogs = dogs.shape[0]
         movers = 0
@@ -606,6 +618,20 @@ if HAVE_NUMBA:
             ty = iy * h
             tx += rx * rho_a
             ty += ry * rho_a
+            if fence >= 0.0:  # RectangularWall(0, fence, 0, fence, wall_distance, approach=False)
+                px = (1.0 if x - 0.0 < wall else 0.0) - (1.0 if fence - x < wall else 0.0)
+                py = (1.0 if y - 0.0 < wall else 0.0) - (1.0 if fence - y < wall else 0.0)
+                scale = max(1.0, np.sqrt(px * px + py * py))
+                tx += (px / scale) * rho_w
+                ty += (py / scale) * rho_w
+            for o in range(n_obstacles):  # CircularObstacle(x, y, radius, wall_distance)
+                base = _OBSTACLES + 3 * o
+                ox = x - prm[base]
+                oy = y - prm[base + 1]
+                ux, uy = _unit(ox, oy)
+                gate = 1.0 if np.sqrt(ox * ox + oy * oy) - prm[base + 2] < wall else 0.0
+                tx += (gate * ux) * rho_w
+                ty += (gate * uy) * rho_w
             tx += np.cos(angle) * e
             ty += np.sin(angle) * e
             if near:

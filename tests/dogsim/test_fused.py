@@ -17,8 +17,14 @@ def _reference_step(positions, headings, dog, uniforms, params):
     return StrombomFlock(params).step(positions, headings, dog, noise, graze)
 
 
+#: a fence round [0, 160]^2 with a wide zone and two obstacles, so that many sheep feel them
+_WALLS = {"fence": 160.0, "obstacles": ((100.0, 100.0, 8.0), (140.0, 90.0, 5.0)), "wall_distance": 12.0,
+          "rho_w": 1.5}
+
+
+@pytest.mark.parametrize("walls", [False, True])
 @pytest.mark.parametrize(("n_sheep", "n_dogs"), [(1, 1), (2, 1), (30, 1), (30, 3)])
-def test_sheep_step_equals_the_reference_on_the_same_draws(n_sheep, n_dogs):
+def test_sheep_step_equals_the_reference_on_the_same_draws(n_sheep, n_dogs, walls):
     rng = np.random.default_rng(n_sheep)
     # a spread flock, a packed flock (many pairs within r_a) and a far straggler
     positions = rng.uniform(75.0, 150.0, (5, n_sheep, 2))
@@ -29,7 +35,10 @@ def test_sheep_step_equals_the_reference_on_the_same_draws(n_sheep, n_dogs):
     dog = np.array([[90.0, 90.0], [101.0, 101.0], [300.0, 300.0], [120.0, 80.0], [0.0, 0.0]])
     if n_dogs > 1:  # the first dog as above, the others around the flock
         dog = np.concatenate([dog[:, None], rng.uniform(60.0, 170.0, (5, n_dogs - 1, 2))], axis=1)
-    params = FlockParams(p=0.3)
+    params = FlockParams(p=0.3, **(_WALLS if walls else {}))
+    if walls:  # sheep on the fence's edges, in its corners and outside it
+        positions[3, : min(n_sheep, 6)] = np.array([[1.0, 80.0], [159.0, 2.0], [-3.0, 170.0], [80.0, 155.0],
+                                                    [150.0, 150.0], [104.0, 100.0]])[: min(n_sheep, 6)]
     for _ in range(3):
         uniforms = rng.random(positions.shape)
         expected = _reference_step(positions, headings, dog, uniforms, params)
@@ -39,9 +48,12 @@ def test_sheep_step_equals_the_reference_on_the_same_draws(n_sheep, n_dogs):
         positions, headings = expected
 
 
+@pytest.mark.parametrize("walls", [False, True])
 @pytest.mark.parametrize("n_dogs", [1, 2])
-def test_a_run_under_the_heuristic_equals_the_reference(n_dogs):
-    config = HerdingConfig(max_steps=150, n_dogs=n_dogs)
+def test_a_run_under_the_heuristic_equals_the_reference(n_dogs, walls):
+    flock = FlockParams(fence=160.0, obstacles=((100.0, 100.0, 8.0),), wall_distance=12.0) if walls else FlockParams()
+    config = HerdingConfig(max_steps=150, n_dogs=n_dogs, flock=flock)
+    assert fused.heuristic_applies(config) is None
     a = run(HeuristicDog(), 12, 6, seed=3, config=config, engine="reference")
     b = run(HeuristicDog(), 12, 6, seed=3, config=config, engine="fused")
     np.testing.assert_array_equal(a.steps, b.steps)
@@ -50,10 +62,12 @@ def test_a_run_under_the_heuristic_equals_the_reference(n_dogs):
         np.testing.assert_allclose(getattr(b.final_state, name), getattr(a.final_state, name), rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("walls", [False, True])
 @pytest.mark.parametrize("n_dogs", [1, 3])
-def test_the_simulation_steps_equal_the_reference_under_any_displacements(n_dogs):
+def test_the_simulation_steps_equal_the_reference_under_any_displacements(n_dogs, walls):
     rng = np.random.default_rng(0)
-    config = HerdingConfig(max_steps=40, n_dogs=n_dogs)
+    flock = FlockParams(**_WALLS) if walls else FlockParams()
+    config = HerdingConfig(max_steps=40, n_dogs=n_dogs, flock=flock)
     sims = {e: HerdingSimulation(9, 4, seed=1, config=config, engine=e) for e in ("reference", "fused")}
     assert {e: s.engine for e, s in sims.items()} == {"reference": "reference", "fused": "fused"}
     for _ in range(40):
@@ -80,11 +94,12 @@ def test_the_threads_do_not_change_the_numbers():
 def test_auto_falls_back_to_the_reference_where_the_kernel_does_not_apply():
     assert HerdingSimulation(5, 1, engine="auto").engine == "fused"
     assert HerdingSimulation(5, 1, config=HerdingConfig(n_dogs=2)).engine == "fused"
-    fenced = HerdingConfig(flock=FlockParams(fence=300.0))
-    assert HerdingSimulation(5, 1, config=fenced).engine == "reference"
-    assert HerdingSimulation(5, 1, config=HerdingConfig(flock=FlockParams(n_neighbours=3))).engine == "reference"
-    with pytest.raises(ValueError, match="engine='fused' cannot run this task: the fused step has no fence or obstacles"):
-        HerdingSimulation(5, 1, config=fenced, engine="fused")
+    fenced = HerdingConfig(flock=FlockParams(fence=300.0, obstacles=((50.0, 50.0, 5.0),)))
+    assert HerdingSimulation(5, 1, config=fenced).engine == "fused"
+    local = HerdingConfig(flock=FlockParams(n_neighbours=3))
+    assert HerdingSimulation(5, 1, config=local).engine == "reference"
+    with pytest.raises(ValueError, match="engine='fused' cannot run this task: the fused step has no local centre"):
+        HerdingSimulation(5, 1, config=local, engine="fused")
     with pytest.raises(ValueError, match="engine must be one of"):
         HerdingSimulation(5, 1, engine="fast")
     assert fused.heuristic_applies(HerdingConfig(vision_radius=20.0)) == "the fused heuristic dog sees every sheep"
