@@ -122,12 +122,18 @@ class HerderTerm(ForceTerm):
     goal : pair of float or None
         Where the herder brings the group, if known: "behind" is then relative to it, else
         relative to the group's own direction of motion.
+    arrive : float, default 0.0
+        The arrival distance ``a``: the herder slows down as it reaches its point, the force
+        being ``gate(q) (P - H) / sqrt(|P - H|^2 + a^2)`` (the unit vector far from the point,
+        ``(P - H) / a`` close to it), a smooth form of Strömbom's ``min(speed, distance to the
+        point)``. 0 (default) is the unit vector; a positive value is fitted (the library's one
+        ``arrive``, shared by its terms).
     """
 
     focal: ClassVar[str] = "herder"
     requires_herder: ClassVar[bool] = True
     min_agents: ClassVar[int] = 1
-    radius_params: ClassVar[tuple[str, ...]] = ("threshold", "offset")
+    radius_params: ClassVar[tuple[str, ...]] = ("threshold", "offset", "arrive")
     #: which followers the point needs at least (checked against the data)
     default_switch: ClassVar[str] = "spread"
 
@@ -138,6 +144,7 @@ class HerderTerm(ForceTerm):
         one_of(tuple(SWITCHES))(self.switch, f"{cls} switch")
         one_of(("above", "below"))(self.when, f"{cls} when")
         non_negative_number(self.width, f"{cls} width")
+        non_negative_number(self.arrive, f"{cls} arrive")
         self.goal = _check_goal(self.goal)
 
     def point(self, g: Geometry, p: SimpleNamespace) -> Vector:
@@ -150,7 +157,11 @@ class HerderTerm(ForceTerm):
         return inside if self.when == "below" else 1.0 - inside
 
     def forces(self, g: Geometry, p: SimpleNamespace) -> Vector:
-        return g.unit(self.point(g, p) - g.positions, scale=self.on(g, p))
+        offset = self.point(g, p) - g.positions
+        if float(self.arrive) == 0.0:
+            return g.unit(offset, scale=self.on(g, p))
+        distance = g.norm(offset)
+        return g.unit(offset, scale=self.on(g, p) * distance / g.sqrt(distance * distance + p.arrive * p.arrive))
 
     def phase(self, scene: Scene) -> np.ndarray:
         """Whether the term is on (its hard gate) in each moment of a herder's scene, (n_batch,)."""
@@ -169,7 +180,7 @@ class Collect(HerderTerm):
 
     default_name = "collect"
     min_agents = 2
-    radius_names = {"threshold": "threshold", "offset": "collect_offset"}
+    radius_names = {"threshold": "threshold", "offset": "collect_offset", "arrive": "arrive"}
 
     def __init__(
         self,
@@ -179,6 +190,7 @@ class Collect(HerderTerm):
         when: str = "above",
         width: float = 1.0,
         goal: Sequence[float] | None = None,
+        arrive: float = 0.0,
         *,
         name: str | None = None,
     ) -> None:
@@ -199,7 +211,7 @@ class Drive(HerderTerm):
 
     default_name = "drive"
     radius_names = {"offset": "drive_offset"}
-    radius_ties = {"threshold": "threshold"}
+    radius_ties = {"threshold": "threshold", "arrive": "arrive"}
 
     def __init__(
         self,
@@ -209,6 +221,7 @@ class Drive(HerderTerm):
         when: str = "below",
         width: float = 1.0,
         goal: Sequence[float] | None = None,
+        arrive: float = 0.0,
         *,
         name: str | None = None,
     ) -> None:
@@ -227,7 +240,7 @@ class Chase(HerderTerm):
 
     default_name = "chase"
     min_agents = 2
-    radius_names = {"threshold": "threshold", "offset": "chase_offset"}
+    radius_names = {"threshold": "threshold", "offset": "chase_offset", "arrive": "arrive"}
     radius_ties = {"offset": "drive_offset"}
 
     def __init__(
@@ -238,6 +251,7 @@ class Chase(HerderTerm):
         when: str = "below",
         width: float = 1.0,
         goal: Sequence[float] | None = None,
+        arrive: float = 0.0,
         *,
         name: str | None = None,
     ) -> None:

@@ -753,6 +753,7 @@ def herder(
     switch: str = "spread",
     goal: Sequence[float] | None = None,
     width: float = 1.0,
+    arrive: float = 0.0,
 ) -> ForceLibrary:
     """The herder's own rules (:mod:`forcefit.herding`): inertia, two gated points, the centre.
 
@@ -766,7 +767,9 @@ def herder(
     (:class:`~forcefit.herding.Chase`, ``collect_offset`` behind the rearmost follower) when
     closer. "Behind" is relative to ``goal`` when given, else to the group's own direction of
     motion. Fit the threshold and offsets with :func:`forcefit.nonlinear.fit_herder`
-    (``width`` > 0, the smooth gate); predict with ``width=0``.
+    (``width`` > 0, the smooth gate); predict with ``width=0``. A positive ``arrive`` (the start of
+    the fitted arrival distance) makes the herder slow down at its point (see
+    :class:`~forcefit.herding.HerderTerm`); 0 keeps unit headings.
 
     Examples
     --------
@@ -780,7 +783,7 @@ def herder(
     """
     if switch not in SWITCHES:
         raise ValueError(f"switch must be one of {sorted(SWITCHES)}, got {switch!r}")
-    common = {"threshold": threshold, "switch": switch, "width": width, "goal": goal}
+    common = {"threshold": threshold, "switch": switch, "width": width, "goal": goal, "arrive": arrive}
     if switch == "spread":
         gated: list[ForceTerm] = [
             Collect(offset=collect_offset, when="above", **common),

@@ -89,6 +89,10 @@ SIZES = (10, 25, 50, 100, 150)
 DOG_OPTIONS = {"min_speed": 0.1, "min_displacement": 1.0}
 #: bounds of the dog's offsets (m): wide and the same at every N
 OFFSET_BOUNDS = (0.25, 60.0)
+#: the start of the dog's fitted arrival distance (forcefit.herding.HerderTerm ``arrive``): the
+#: heuristic dog moves min(speed, distance to its point), which unit headings cannot state (their
+#: fit put a heading for the centre in its place, and that dog pushed into large flocks)
+ARRIVE_START = 1.0
 #: the synthetic stallion's defaults (forcefit.synthetic.harem)
 STALLION_TRUTH = {"chase_distance": 12.0, "behind": 2.0}
 
@@ -160,7 +164,8 @@ LIBRARIES = ("full", "steering")
 
 def dog_library(config: HerderConfig, n_sheep: int, task: HerdingConfig, kind: str) -> Any:
     """The dog's herder library: collect/drive on the spread, behind relative to the goal."""
-    library = herder(goal=task.goal, width=config.width, threshold=collecting_threshold(n_sheep, task.flock.r_a))
+    library = herder(goal=task.goal, width=config.width, threshold=collecting_threshold(n_sheep, task.flock.r_a),
+                     arrive=ARRIVE_START)
     return library if kind == "full" else library.without("inertia")
 
 
@@ -180,7 +185,8 @@ def fit_dog(config: HerderConfig, n_sheep: int, task: HerdingConfig, kind: str,
     library = dog_library(config, n_sheep, task, kind)
     fit = fit_herder(
         data, library, starts=config.starts, seed=config.seed,
-        bounds={"collect_offset": OFFSET_BOUNDS, "drive_offset": OFFSET_BOUNDS}, **DOG_OPTIONS,
+        bounds={"collect_offset": OFFSET_BOUNDS, "drive_offset": OFFSET_BOUNDS, "arrive": OFFSET_BOUNDS},
+        **DOG_OPTIONS,
     )
     phases = herder_phases(data, fit.predictive_library, **DOG_OPTIONS)
     # the simulator's phase of the state of each frame (frames 1 .. n - 2 of every episode)
@@ -202,6 +208,7 @@ def fit_dog(config: HerderConfig, n_sheep: int, task: HerdingConfig, kind: str,
         "collect_offset_expected": r_a,
         "drive_offset": fit.parameters["drive_offset"],
         "drive_offset_expected": r_a * math.sqrt(n_sheep),
+        "arrive": fit.parameters["arrive"],
         "coefficients": coefficients,
         "n_rows": int(phases["fitted"].sum()),
         "status": fit.radii_fit.status,
@@ -419,7 +426,7 @@ def run(config: HerderConfig | None = None) -> Result:
 
     keys = ("threshold", "threshold_expected", "phase_agreement", "fitted_dog_success", "heuristic_success",
             "bc_success", "collect_offset", "collect_offset_expected", "drive_offset", "drive_offset_expected",
-            "coefficients")
+            "arrive", "coefficients")
     summary: dict[str, Any] = {
         "config": config.record(),
         "libraries": {
@@ -467,7 +474,7 @@ def _markdown(config: HerderConfig, dog: pd.DataFrame, exponents: dict[str, tupl
               stallion: pd.DataFrame, success: pd.DataFrame, figures: dict[str, Path], summary: dict[str, Any],
               delays: str) -> str:
     shown = dog[["n_sheep", "library", "threshold", "threshold_expected", "threshold_error", "phase_agreement",
-                 "collect_offset", "collect_offset_expected", "drive_offset", "drive_offset_expected"]]
+                 "collect_offset", "collect_offset_expected", "drive_offset", "drive_offset_expected", "arrive"]]
     lines = [
         "# The herder's own rules fitted from tracks",
         "",
@@ -494,7 +501,9 @@ def _markdown(config: HerderConfig, dog: pd.DataFrame, exponents: dict[str, tupl
         f"## Closing the loop ({config.eval_episodes} held-out episodes per N, seed {config.eval_seed}, 500 steps)",
         "",
         "Each fitted model with hard gates drives the dog (dogsim.fitted.FittedDog; no stop rule: the models "
-        f"have none). {summary['bc_policy']}, evaluated on the same episodes.",
+        "have none). The dog's headings slow down at their point (the fitted arrival distance `arrive`, a "
+        "smooth form of the heuristic's min(speed, distance to the point)); "
+        f"{summary['bc_policy']}, evaluated on the same episodes.",
         "",
         markdown_table(success),
         "",

@@ -70,6 +70,32 @@ def test_chase_heads_behind_the_rearmost_follower():
     np.testing.assert_allclose(Chase(threshold=3.0, offset=2.0, width=0.0)(scene)[0, 0], [0.0, 0.0])
 
 
+def test_arrive_slows_the_herder_at_its_point():
+    scene = one_scene([3.0, 4.0], FOLLOWERS)
+    # collect point (12, 0), offset (9, -4), |.| = sqrt(97); a = 3: (9, -4) / sqrt(97 + 9)
+    np.testing.assert_allclose(
+        Collect(threshold=5.0, offset=2.0, width=0.0, arrive=3.0)(scene)[0, 0], np.array([9.0, -4.0]) / np.sqrt(106.0)
+    )
+    # arrive = 0 is exactly the unit heading of before
+    for term in (Collect(threshold=5.0, width=0.0), Drive(threshold=20.0, goal=(0.0, -50.0), width=0.5),
+                 Chase(threshold=20.0, width=0.0)):
+        again = type(term)(**{**term.get_params(), "arrive": 0.0})
+        np.testing.assert_array_equal(again(scene), term(scene))
+    # at the point itself: zero, not NaN
+    at = one_scene([12.0, 0.0], FOLLOWERS)
+    np.testing.assert_array_equal(Collect(threshold=5.0, offset=2.0, width=0.0, arrive=1.0)(at)[0, 0], [0.0, 0.0])
+
+
+def test_arrive_is_one_fitted_radius_of_the_library():
+    from forcefit.nonlinear import library_radii
+
+    assert "arrive" not in library_radii(herder())
+    radii = library_radii(herder(arrive=1.5))
+    assert radii["arrive"] == 1.5 and not any("__arrive" in name for name in radii)
+    with pytest.raises(ValueError, match="arrive"):
+        Collect(arrive=-1.0)
+
+
 def test_inertia_and_centre_read_the_herders_scene():
     scene = one_scene([3.0, 4.0], FOLLOWERS, own=(0.0, -2.0))
     np.testing.assert_allclose(Inertia()(scene)[0, 0], [0.0, -1.0])
@@ -184,11 +210,12 @@ def test_the_herders_rows_are_fitted(herd):
 
 
 def test_casadi_design_matches_numpy(herd):
-    library = herder(threshold=6.5, collect_offset=1.5, drive_offset=3.0)
-    numeric = library.design(herd, **OPTIONS)
-    symbolic = radii_design(herd, library, **OPTIONS)
-    np.testing.assert_allclose(symbolic.X, numeric.X, atol=1e-12)
-    np.testing.assert_array_equal(symbolic.y, numeric.y)
+    for arrive in (0.0, 2.0):
+        library = herder(threshold=6.5, collect_offset=1.5, drive_offset=3.0, arrive=arrive)
+        numeric = library.design(herd, **OPTIONS)
+        symbolic = radii_design(herd, library, **OPTIONS)
+        np.testing.assert_allclose(symbolic.X, numeric.X, atol=1e-12)
+        np.testing.assert_array_equal(symbolic.y, numeric.y)
 
 
 @pytest.fixture(scope="module")
