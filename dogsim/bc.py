@@ -1052,7 +1052,7 @@ def train_curriculum(
     next_episode = 0
     saved = policy.get_params()["warm_start"], policy.get_params()["max_iter"]
     try:
-        for k, (stage, stage_cfg) in enumerate(zip(stages, configs)):
+        for k, (stage, stage_cfg) in enumerate(zip(stages, configs, strict=True)):
             if stage.n_demos:
                 began = time.perf_counter()
                 demos = collect_demonstrations(

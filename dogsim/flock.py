@@ -75,7 +75,14 @@ import numpy as np
 from dogsim._typing import BoolArray, EpisodeVectors, FlockArray
 from forcefit.arena import CircularObstacle, RectangularWall
 from forcefit.neighbours import unit_vectors
-from forcefit.terms import CentreAttraction, DogRepulsion, ForceTerm, Inertia, Scene, StrombomRepulsion
+from forcefit.terms import (
+    CentreAttraction,
+    DogRepulsion,
+    ForceTerm,
+    Inertia,
+    Scene,
+    StrombomRepulsion,
+)
 from forcefit.validation import (
     finite_number,
     non_negative_number,

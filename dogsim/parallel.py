@@ -76,12 +76,12 @@ class HerdingParallelEnv(ParallelEnv):
         self._episode = -1
         self._simulation: HerdingSimulation | None = None
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - one space per agent, as PettingZoo asks
+    @functools.cache  # noqa: B019 - one space per agent, as PettingZoo asks
     def observation_space(self, agent: str) -> spaces.Box:
         """The ten-value observation of :class:`~dogsim.env.HerdingEnv`, for every dog."""
         return self._observation_space
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Discrete:
         """``Discrete(8)``: the eight moves of :data:`dogsim.env.ACTION_VECTORS`."""
         return self._action_space

@@ -440,7 +440,10 @@ class HeuristicDog:
         dog = np.asarray(dog, dtype=float)
         if dog.ndim == 3:
             n, k = dog.shape[:2]
-            rows = lambda a: None if a is None else np.repeat(np.broadcast_to(a, (n, *np.shape(a)[-1:])), k, axis=0)
+
+            def rows(a: Any) -> Any:
+                return None if a is None else np.repeat(np.broadcast_to(a, (n, *np.shape(a)[-1:])), k, axis=0)
+
             command = self.move(
                 np.repeat(sheep, k, axis=0), dog.reshape(n * k, 2), rows(np.asarray(goal, dtype=float)),
                 r_a=r_a, dog_speed=dog_speed,

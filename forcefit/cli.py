@@ -29,6 +29,7 @@ import pandas as pd
 
 from forcefit.data import MissingDataWarning, TrajectorySet, read_csv
 from forcefit.data.reading import describe_reading
+from forcefit.herding import Chase, Collect, Drive
 from forcefit.library import PRESETS, ForceLibrary, herder
 from forcefit.metrics import mean_directional_error
 from forcefit.model import ForceModel
@@ -38,7 +39,6 @@ from forcefit.regressors import (
     NonNegativeLeastSquares,
     NonNegativeRidge,
 )
-from forcefit.herding import Chase, Collect, Drive
 from forcefit.terms import BUILTIN_TERMS
 from forcefit.validation import number
 

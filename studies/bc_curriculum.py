@@ -35,7 +35,6 @@ setup, encoding and test size, with Wilson intervals), ``curve.png``, ``grid.png
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from dataclasses import dataclass
@@ -46,7 +45,14 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from dogsim.bc import BCPolicy, CloningRecipe, parse_curriculum, setup_config, train_curriculum, training_epochs
+from dogsim.bc import (
+    BCPolicy,
+    CloningRecipe,
+    parse_curriculum,
+    setup_config,
+    train_curriculum,
+    training_epochs,
+)
 from dogsim.demos import SnappedExpert
 from dogsim.encodings import ENCODINGS
 from dogsim.env import SETUPS
@@ -64,7 +70,6 @@ from studies._common import (
     positive_int,
     positive_ints,
     run_cells,
-    sequence_of,
     setting,
     start,
 )

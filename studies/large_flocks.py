@@ -64,8 +64,6 @@ from dogsim.runner import run as run_episodes
 from dogsim.shepherd import ClusterDog, CooperativeDogs, HeuristicDog
 from studies._common import (
     Result,
-    positive_number,
-    positive_numbers,
     StudyConfig,
     StudyDefinition,
     at_most,
@@ -73,6 +71,8 @@ from studies._common import (
     non_negative_int,
     positive_int,
     positive_ints,
+    positive_number,
+    positive_numbers,
     read_cell,
     run_cells,
     setting,
