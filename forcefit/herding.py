@@ -59,6 +59,7 @@ array([[0., 0.]])
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Sequence
 from types import SimpleNamespace
 from typing import Any, ClassVar
@@ -101,7 +102,7 @@ def switch_quantity(g: Geometry, switch: str, goal: Sequence[float] | None = Non
     raise ValueError(f"switch must be one of {sorted(SWITCHES)}, got {switch!r}")
 
 
-class HerderTerm(ForceTerm):
+class HerderTerm(ForceTerm, abc.ABC):
     """A herder heading for a point made from its followers, while its switch is on.
 
     ``gate(q) unit(point - H)``, with ``q`` the switch quantity and ``gate`` its on-weight (see
@@ -147,9 +148,9 @@ class HerderTerm(ForceTerm):
         non_negative_number(self.arrive, f"{cls} arrive")
         self.goal = _check_goal(self.goal)
 
+    @abc.abstractmethod
     def point(self, g: Geometry, p: SimpleNamespace) -> Vector:
-        """The point the herder heads for."""
-        raise NotImplementedError
+        """The point the herder heads for (each herder term defines its own)."""
 
     def on(self, g: Geometry, p: SimpleNamespace) -> Any:
         """The switch's on-weight: 1 on, 0 off (smooth in between for ``width > 0``)."""
