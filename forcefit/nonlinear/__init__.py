@@ -19,6 +19,7 @@ radius fit (with a warning) and cannot be rolled in trajectory matching.
 """
 
 from forcefit.nonlinear.herder import HerderFit, fit_herder, herder_phases, threshold_exponent
+from forcefit.nonlinear.intervals import residual_correlation_time
 from forcefit.nonlinear.matching import (
     TrajectoryMatch,
     match_trajectories,
@@ -33,7 +34,6 @@ from forcefit.nonlinear.radii import (
     library_radii,
     radii_design,
     radii_profile,
-    residual_correlation_time,
     with_radii,
 )
 from forcefit.nonlinear.symbolic import DEFAULT_BOUNDS
