@@ -747,6 +747,11 @@ class CloningRecipe:
         The task (:meth:`dogsim.env.HerdingConfig.named`); ``max_steps`` counts its decisions
         (actions), so 500 is the thesis's 500 actions in either (1,500 simulator steps in
         chapter 3, where an action lasts 3).
+    vision_radius : float or None, default None
+        The demonstrator's and the learner's vision radius
+        (:attr:`dogsim.env.HerdingConfig.vision_radius`): the heuristic that demonstrates sees only
+        the sheep within it, and so does the policy (its encoding is computed from what the dog
+        sees); None: full vision.
 
     Examples
     --------
@@ -772,6 +777,7 @@ class CloningRecipe:
     dagger_episodes: int = 40
     dagger_epochs: int = 5
     setup: str = "chapter2"
+    vision_radius: float | None = None
 
     def __post_init__(self) -> None:
         get_encoding(self.encoding)
@@ -783,11 +789,14 @@ class CloningRecipe:
             optional(positive_int)(getattr(self, name), name)
         one_of(STOPPED_CHOICES)(self.stopped, "stopped")
         one_of(SETUPS)(self.setup, "setup")
+        object.__setattr__(self, "vision_radius", optional(positive_number)(self.vision_radius, "vision_radius"))
         object.__setattr__(self, "hidden_layer_sizes", _layer_sizes(self.hidden_layer_sizes, "hidden_layer_sizes"))
 
     def config(self) -> HerdingConfig:
-        """The task of the demonstrations and DAgger episodes: the setup, ``max_steps`` decisions long."""
-        return setup_config(self.setup, self.max_steps)
+        """The task of the demonstrations and DAgger episodes: the setup, ``max_steps`` decisions long,
+        with ``vision_radius``."""
+        config = setup_config(self.setup, self.max_steps)
+        return config if self.vision_radius is None else config.replace(vision_radius=self.vision_radius)
 
     @property
     def plain(self) -> CloningRecipe:

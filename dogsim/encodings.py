@@ -25,7 +25,11 @@ episode. Two are registered in :data:`ENCODINGS`:
     ==============================================  ============================================
 
     Every feature is a function of the thesis's ten values and N (no other sheep, no
-    velocities); translating the whole scene leaves them unchanged. Why this form:
+    velocities); translating the whole scene leaves them unchanged. Under limited vision
+    (:attr:`dogsim.env.HerdingConfig.vision_radius`) both encodings are computed from what the
+    dog sees, as the heuristic perceives it (:func:`dogsim.shepherd.perceive`): the centre and
+    furthest sheep of the sheep in sight, N their count (the dog's own position where it sees
+    none). Why this form:
 
     * dividing by ``f_N`` makes the collect/drive switch one threshold (``spread > 1``) for
       every flock size, and the heuristic's target points, ``N^(-2/3)`` beyond the straggler and
@@ -54,7 +58,7 @@ import numpy as np
 
 from dogsim._typing import Observations
 from dogsim.env import OBSERVATION_NAMES, HerdingState, observe
-from dogsim.shepherd import collecting_threshold
+from dogsim.shepherd import collecting_threshold, perceive
 from forcefit.neighbours import unit_vectors
 from forcefit.validation import one_of
 
@@ -110,7 +114,7 @@ RELATIVE_NAMES: tuple[str, ...] = (
 )
 
 
-def _proximity(vectors: np.ndarray, scale: float) -> np.ndarray:
+def _proximity(vectors: np.ndarray, scale: float | np.ndarray) -> np.ndarray:
     """``v / (L + |v|)`` and ``|v| / (L + |v|)`` side by side, shape (n_episodes, 3)."""
     length = np.sqrt(np.einsum("bk,bk->b", vectors, vectors))[:, None]
     return np.concatenate([vectors, length], axis=1) / (scale + length)
@@ -118,6 +122,9 @@ def _proximity(vectors: np.ndarray, scale: float) -> np.ndarray:
 
 def relative_encoding(state: HerdingState) -> Observations:
     """The scene relative to the dog, lengths in units of ``f_N = r_a N^(2/3)``, far ones saturated.
+
+    With limited vision, the first dog's view: the centre, furthest sheep and N of the sheep it
+    sees (:func:`dogsim.shepherd.perceive`).
 
     Parameters
     ----------
@@ -128,8 +135,15 @@ def relative_encoding(state: HerdingState) -> Observations:
     ndarray of shape (n_episodes, 14)
         The columns of :data:`RELATIVE_NAMES` (see the module docstring).
     """
-    scale = collecting_threshold(state.n_sheep, state.config.flock.r_a)
-    dog, centre, furthest, goal = state.dog, state.centre, state.furthest, state.goal
+    r_a = state.config.flock.r_a
+    dog, goal = state.dog, state.goal
+    if state.visible is None:
+        scale: float | np.ndarray = collecting_threshold(state.n_sheep, r_a)
+        centre, furthest, spread = state.centre, state.furthest, state.furthest_distance
+    else:  # what the (first) dog sees, as the heuristic perceives it: N is the count it sees
+        seen = perceive(state.sheep, dog, state.visible[:, 0])
+        scale = (r_a * np.maximum(seen.count, 1) ** (2.0 / 3.0))[:, None]
+        centre, furthest, spread = seen.centre, seen.furthest, seen.furthest_distance
     return np.concatenate(
         [
             _proximity(centre - dog, scale),
@@ -137,7 +151,7 @@ def relative_encoding(state: HerdingState) -> Observations:
             _proximity(goal - dog, scale),
             unit_vectors(centre - goal),
             unit_vectors(furthest - centre),
-            state.furthest_distance[:, None] / scale,
+            spread[:, None] / scale,
         ],
         axis=1,
     )

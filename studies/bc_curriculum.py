@@ -5,6 +5,7 @@
     python -m studies.bc_curriculum [--out DIR] [--quick] [--setups chapter2 chapter3]
         [--encodings thesis relative] [--curve-demos 5 20 40 80 125 150] [--test-sizes 5 25 50 70 100 150]
         [--budget 40] [--schedules 5,10,25 10,25,50 5::15,10::25,25] [--eval-episodes 125] [--n-jobs 2]
+        [--vision-radii 10 20 40 80] [--vision-sizes 25 100]
 
 What is run, per setup (``chapter2``: the toolkit's task, the thesis's chapter 2 field;
 ``chapter3``: :meth:`dogsim.env.HerdingConfig.thesis_chapter3`, the environment of the thesis's
@@ -23,14 +24,22 @@ chapter 3 experiments, shepherd_gym's) and per encoding:
   ``dagger_rounds`` rounds of the learner driving with ``train_sheep`` sheep), and every
   curriculum schedule of ``schedules`` (:func:`dogsim.bc.parse_curriculum`: the budget split over
   the stages, ``N::SPREAD`` a stage whose sheep start within +-SPREAD;
-  :func:`dogsim.bc.train_curriculum`), each evaluated at every test size.
+  :func:`dogsim.bc.train_curriculum`), each evaluated at every test size;
+* **a limited-vision dog by cloning** (chapter 2 setup): for every radius r of ``vision_radii``
+  the heuristic that sees only the sheep within r (``HerdingConfig(vision_radius=r)``, searching
+  when it sees none) demonstrates ``budget`` episodes with ``train_sheep`` sheep, a policy of each
+  encoding is cloned from them (:class:`dogsim.bc.CloningRecipe` with ``vision_radius=r``; its
+  observations are computed from what the dog sees, :mod:`dogsim.encodings`), and both it and
+  that heuristic are evaluated with the same vision at every size of ``vision_sizes``, beside
+  the full-vision rows of the equal-budget comparison.
 
 Every policy trains on seed ``seed``'s episodes and is evaluated on the same episodes of
 ``eval_seed`` (never a training seed). ``max_steps`` counts decisions: 500 actions in either
 setup (1,500 simulator steps in chapter 3). Files in ``--out`` (default
 ``results/bc_curriculum``): ``heuristic.csv``, ``curve.csv``, ``grid.csv`` (one row per policy,
-setup, encoding and test size, with Wilson intervals), ``curve.png``, ``grid.png``,
-``summary.json``, ``report.md``; ``cache/`` holds one JSON per finished cell.
+setup, encoding and test size, with Wilson intervals), ``vision.csv``, ``curve.png``,
+``grid.png``, ``vision.png``, ``summary.json``, ``report.md``; ``cache/`` holds one JSON per
+finished cell.
 """
 
 from __future__ import annotations
@@ -69,6 +78,7 @@ from studies._common import (
     optional,
     positive_int,
     positive_ints,
+    positive_numbers,
     run_cells,
     setting,
     start,
@@ -117,6 +127,9 @@ class CurriculumConfig(StudyConfig):
         Epochs of plain cloning and of every curriculum stage (default: the encoding's).
     hidden_layer_sizes, eval_episodes, max_steps, dagger_episodes, dagger_epochs, n_jobs
         As in :mod:`studies.bc_learning_curve`.
+    vision_radii : tuple of float, default (10, 20, 40, 80)
+        Vision radii of the limited-vision section (chapter 2 setup); empty: no section.
+    vision_sizes : tuple of int, default (25, 100)
     """
 
     study: ClassVar[str] = "bc_curriculum"
@@ -146,19 +159,26 @@ class CurriculumConfig(StudyConfig):
     dagger_episodes: int = dog_setting("dagger_episodes")
     dagger_epochs: int = dog_setting("dagger_epochs")
     n_jobs: int = dog_setting("n_jobs")
+    vision_radii: tuple[float, ...] = setting((10.0, 20.0, 40.0, 80.0), quick=(20.0,), metavar="R",
+                                              check=positive_numbers, parse=float,
+                                              help="vision radii of the limited-vision heuristic and its clones "
+                                                   "(chapter 2; none: no vision section)")
+    vision_sizes: tuple[int, ...] = setting((25, 100), quick=(6,), metavar="N", check=positive_ints,
+                                            help="flock sizes the limited-vision dogs are tested on")
 
     def check(self) -> None:
         """A separate evaluation seed."""
         if self.seed == self.eval_seed:
             raise ValueError(f"eval_seed must differ from the training seed {self.seed}, got {self.eval_seed}")
 
-    def recipe(self, setup: str, encoding: str, n_demos: int, dagger: bool = False) -> CloningRecipe:
-        """Plain cloning (or DAgger) on ``n_demos`` demonstrations with ``train_sheep`` sheep."""
+    def recipe(self, setup: str, encoding: str, n_demos: int, dagger: bool = False,
+               vision: float | None = None) -> CloningRecipe:
+        """Plain cloning (or DAgger) on ``n_demos`` demonstrations with ``train_sheep`` sheep (and ``vision``)."""
         return CloningRecipe(
             encoding=encoding, n_sheep=self.train_sheep, n_demos=n_demos, seed=self.seed,
             epochs=training_epochs(n_demos, encoding, epochs=self.epochs), hidden_layer_sizes=self.hidden_layer_sizes,
             max_steps=self.max_steps, setup=setup, dagger_rounds=self.dagger_rounds if dagger else 0,
-            dagger_episodes=self.dagger_episodes, dagger_epochs=self.dagger_epochs,
+            dagger_episodes=self.dagger_episodes, dagger_epochs=self.dagger_epochs, vision_radius=vision,
         )
 
 
@@ -169,8 +189,11 @@ _CELL_SETTINGS = ("train_sheep", "budget", "dagger_rounds", "seed", "eval_seed",
                   "eval_episodes", "max_steps", "dagger_episodes", "dagger_epochs")
 
 
-def _evaluate_all(policy: Any, setup: str, sizes: tuple[int, ...], config: CurriculumConfig) -> dict[str, Any]:
+def _evaluate_all(policy: Any, setup: str, sizes: tuple[int, ...], config: CurriculumConfig,
+                  vision: float | None = None) -> dict[str, Any]:
     task = setup_config(setup, config.max_steps)
+    if vision is not None:
+        task = task.replace(vision_radius=vision)
     out = {}
     for n in sizes:
         result = evaluate(policy, n, config.eval_episodes, config.eval_seed, config=task)
@@ -178,24 +201,34 @@ def _evaluate_all(policy: Any, setup: str, sizes: tuple[int, ...], config: Curri
     return out
 
 
-def _heuristic_cell(config: CurriculumConfig, setup: str, sizes: tuple[int, ...], cache: str) -> dict[str, Any]:
+def _heuristic_cell(config: CurriculumConfig, setup: str, sizes: tuple[int, ...], cache: str,
+                    vision: float | None = None) -> dict[str, Any]:
     key = {"version": CELL_VERSION, "setup": setup, "sizes": list(sizes), "episodes": config.eval_episodes,
            "eval_seed": config.eval_seed, "max_steps": config.max_steps}
+    if vision is not None:
+        key["vision_radius"] = vision
 
     def compute() -> dict[str, Any]:
         dog = SnappedExpert() if setup == "chapter3" else "heuristic"
-        return {"name": "heuristic", "setup": setup, "by_size": _evaluate_all(dog, setup, sizes, config)}
+        return {"name": "heuristic", "setup": setup, "vision_radius": vision,
+                "by_size": _evaluate_all(dog, setup, sizes, config, vision)}
 
-    return cached_cell(Path(cache) / f"heuristic_{setup}_{digest(key)}.json", key, compute)
+    tag = f"heuristic_{setup}" + ("" if vision is None else f"_vision{vision:g}")
+    return cached_cell(Path(cache) / f"{tag}_{digest(key)}.json", key, compute)
 
 
 def _policy_cell(config: CurriculumConfig, setup: str, encoding: str, kind: str, spec: Any,
-                 sizes: tuple[int, ...], cache: str) -> dict[str, Any]:
+                 sizes: tuple[int, ...], cache: str, vision: float | None = None) -> dict[str, Any]:
     """Train one policy (``kind`` "bc", "dagger" with ``spec`` demonstrations, or "curriculum" with
-    ``spec`` a schedule) and evaluate it at ``sizes``; cached."""
+    ``spec`` a schedule; "bc" with a ``vision`` radius too) and evaluate it at ``sizes`` (with that
+    vision); cached."""
     settings = {name: getattr(config, name) for name in _CELL_SETTINGS}
     key = {"version": CELL_VERSION, "setup": setup, "encoding": encoding, "kind": kind, "spec": spec,
            "sizes": list(sizes), "settings": json_ready(settings)}
+    if vision is not None:
+        if kind != "bc":
+            raise ValueError(f"a limited-vision cell is plain cloning (kind 'bc'), got kind {kind!r}")
+        key["vision_radius"] = vision
 
     def compute() -> dict[str, Any]:
         if kind == "curriculum":
@@ -207,13 +240,14 @@ def _policy_cell(config: CurriculumConfig, setup: str, encoding: str, kind: str,
             trained = train_curriculum(policy, stages, seed=config.seed, config=setup_config(setup, config.max_steps),
                                        episodes_per_round=config.dagger_episodes, dagger_epochs=config.dagger_epochs)
         else:
-            trained = config.recipe(setup, encoding, int(spec), dagger=kind == "dagger").train()
+            trained = config.recipe(setup, encoding, int(spec), dagger=kind == "dagger", vision=vision).train()
         policy = trained.policy
         return {"name": f"{kind} {spec}", "setup": setup, "encoding": encoding, "kind": kind, "spec": spec,
-                "n_samples": int(policy.n_samples_fit_), "epochs": int(policy.n_iter_),
-                "by_size": _evaluate_all(policy, setup, sizes, config)}
+                "vision_radius": vision, "n_samples": int(policy.n_samples_fit_), "epochs": int(policy.n_iter_),
+                "by_size": _evaluate_all(policy, setup, sizes, config, vision)}
 
     tag = f"{kind}_{setup}_{encoding}_{str(spec).replace(',', '-').replace(':', '_')}"
+    tag += "" if vision is None else f"_vision{vision:g}"
     return cached_cell(Path(cache) / f"{tag}_{digest(key)}.json", key, compute)
 
 
@@ -230,7 +264,7 @@ def rows_of(cells: list[dict[str, Any]]) -> pd.DataFrame:
             low, high = wilson_interval(k, success.size)
             steps = np.asarray(record["steps"])[success]
             rows.append({"setup": cell["setup"], "encoding": cell.get("encoding", "-"), "kind": cell.get("kind", "heuristic"),
-                         "policy": cell["name"], "n_sheep": int(n), "successes": k, "n_episodes": int(success.size),
+                         "policy": cell["name"], "vision_radius": cell.get("vision_radius"), "n_sheep": int(n), "successes": k, "n_episodes": int(success.size),
                          "success_rate": k / success.size, "ci95_low": low, "ci95_high": high,
                          "median_steps": float(np.median(steps)) if k else math.nan})
     return pd.DataFrame(rows)
@@ -242,6 +276,46 @@ def grid_table(grid: pd.DataFrame, heuristic: pd.DataFrame) -> pd.DataFrame:
     expert = heuristic[heuristic["n_sheep"].isin(wide.columns)].pivot_table(
         index=["setup", "encoding", "policy"], columns="n_sheep", values="success_rate")
     return pd.concat([wide, expert]).sort_index()
+
+
+def vision_table(vision: pd.DataFrame, heuristic: pd.DataFrame, grid: pd.DataFrame, config: CurriculumConfig) -> pd.DataFrame:
+    """Success of the limited-vision heuristic and its clones per vision radius and N, with full vision's rows.
+
+    One row per (radius, N, dog), the dog ``"heuristic"`` or ``"BC (<encoding>)"``; the full-vision
+    rows (radius ``inf``) are the chapter 2 heuristic's and the equal-budget plain cloning's.
+    """
+    full = pd.concat([heuristic[heuristic["setup"] == "chapter2"],
+                      grid[(grid["setup"] == "chapter2") & (grid["policy"] == f"bc {config.budget}")]])
+    full = full[full["n_sheep"].isin(config.vision_sizes)].assign(vision_radius=math.inf)
+    rows = pd.concat([vision.assign(vision_radius=vision["vision_radius"].astype(float)), full], ignore_index=True)
+    rows["dog"] = np.where(rows["kind"] == "heuristic", "heuristic", "BC (" + rows["encoding"] + ")")
+    columns = ["vision_radius", "n_sheep", "dog", "successes", "n_episodes", "success_rate", "ci95_low", "ci95_high",
+               "median_steps"]
+    return rows[columns].sort_values(["n_sheep", "vision_radius", "dog"]).reset_index(drop=True)
+
+
+def vision_figure(table: pd.DataFrame) -> Figure:
+    """Success against the vision radius per flock size: the heuristic and each encoding's clone."""
+    sizes = sorted(table["n_sheep"].unique())
+    figure = Figure(figsize=(4.5 * len(sizes), 3.8))
+    axes = np.atleast_1d(figure.subplots(1, len(sizes)))
+    for ax, n in zip(axes, sizes, strict=True):
+        at = table[table["n_sheep"] == n]
+        radii = sorted(at["vision_radius"].unique())
+        labels = ["all" if math.isinf(r) else f"{r:g}" for r in radii]
+        for dog, rows in at.groupby("dog"):
+            rows = rows.set_index("vision_radius").reindex(radii)
+            style = {"color": "k", "ls": "--"} if dog == "heuristic" else {}
+            ax.errorbar(labels, rows["success_rate"], yerr=[rows["success_rate"] - rows["ci95_low"],
+                                                            rows["ci95_high"] - rows["success_rate"]],
+                        marker="o", capsize=3, label=dog, **style)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("vision radius (m)")
+        ax.set_ylabel("success rate")
+        ax.set_title(f"{n} sheep, limited vision (chapter 2)")
+        ax.legend(fontsize=8)
+    figure.tight_layout()
+    return figure
 
 
 def curve_figure(curve: pd.DataFrame, heuristic: pd.DataFrame, train_sheep: int) -> Figure:
@@ -295,7 +369,7 @@ def _fmt_rate(value: Any) -> str:
 
 
 def _markdown(config: CurriculumConfig, summary: dict[str, Any], heuristic: pd.DataFrame, curve: pd.DataFrame,
-              table: pd.DataFrame) -> str:
+              table: pd.DataFrame, vision: pd.DataFrame) -> str:
     lines = ["# Behavioural cloning in the thesis's two setups, and curriculum learning", "",
              f"Training seed {config.seed}; every dog evaluated on the same {config.eval_episodes} episodes of seed "
              f"{config.eval_seed} per flock size, at most {config.max_steps} actions (95 % Wilson intervals).", "",
@@ -323,7 +397,19 @@ def _markdown(config: CurriculumConfig, summary: dict[str, Any], heuristic: pd.D
               "|---|---|---|" + "---:|" * len(table.columns)]
     for (setup, encoding, policy), values in table.iterrows():
         lines.append(f"| {setup} | {encoding} | {policy} | " + " | ".join(_fmt_rate(v) for v in values) + " |")
-    lines += ["", "![success by test size](grid.png)", "", "## Findings", ""]
+    lines += ["", "![success by test size](grid.png)", ""]
+    if len(vision):
+        lines += [f"## Limited vision: the heuristic and its clones ({config.budget} demonstrations with "
+                  f"{config.train_sheep} sheep, chapter 2)", "",
+                  "Success (successes / episodes) by vision radius; \"all\" is full vision (the rows above).", "",
+                  "| vision radius | N | " + " | ".join(sorted(vision["dog"].unique())) + " |",
+                  "|---:|---:|" + "---:|" * vision["dog"].nunique()]
+        for (n, radius), rows in vision.groupby(["n_sheep", "vision_radius"]):
+            by_dog = {r.dog: f"{r.success_rate:.2f} ({r.successes}/{r.n_episodes})" for r in rows.itertuples()}
+            lines.append(f"| {'all' if math.isinf(radius) else f'{radius:g}'} | {n} | "
+                         + " | ".join(by_dog.get(d, "n/a") for d in sorted(vision["dog"].unique())) + " |")
+        lines += ["", "![success by vision radius](vision.png)", ""]
+    lines += ["## Findings", ""]
     lines += [f"- {line}" for line in summary["findings"]]
     return "\n".join(lines) + "\n"
 
@@ -352,14 +438,38 @@ def _findings(config: CurriculumConfig, grid: pd.DataFrame, heuristic_check: lis
     return out
 
 
+def _vision_findings(vision: pd.DataFrame) -> list[str]:
+    """Per N: each clone's success against the heuristic's, radius by radius."""
+    out = []
+    for n, rows in vision.groupby("n_sheep"):
+        radii = sorted(rows["vision_radius"].unique())
+        wide = rows.pivot_table(index="vision_radius", columns="dog", values="success_rate").reindex(radii)
+        if "heuristic" not in wide.columns:
+            continue
+        for dog in [d for d in wide.columns if d != "heuristic"]:
+            pairs = ", ".join(f"{'all' if math.isinf(r) else f'r={r:g}'} {wide.at[r, dog]:.2f}/{wide.at[r, 'heuristic']:.2f}"
+                              for r in radii)
+            out.append(f"limited vision, N={n}, {dog} / heuristic: {pairs}")
+    return out
+
+
+def _sight(cell: dict[str, Any]) -> str:
+    radius = cell.get("vision_radius")
+    return "" if radius is None else f", vision {radius:g}"
+
+
 def run(config: CurriculumConfig | None = None) -> Result:
     """Run the study (see the module docstring) and write its files."""
     config, out, clock = start(CurriculumConfig, config)
     cache = out / "cache"
     cache.mkdir(exist_ok=True)
     sizes = tuple(sorted(set(config.test_sizes) | set(config.heuristic_sizes) | {config.train_sheep}))
-    heuristic_cells = run_cells(config.study, _heuristic_cell, [(config, s, sizes, str(cache)) for s in config.setups],
-                                config.n_jobs, config.verbose, "heuristic", lambda c: f"heuristic, {c['setup']}")
+    radii = tuple(float(r) for r in config.vision_radii)
+    vision_sizes = tuple(config.vision_sizes)
+    heuristic_jobs = [(config, s, sizes, str(cache)) for s in config.setups]
+    heuristic_jobs += [(config, "chapter2", vision_sizes, str(cache), r) for r in radii]
+    heuristic_cells = run_cells(config.study, _heuristic_cell, heuristic_jobs, config.n_jobs, config.verbose, "heuristic",
+                                lambda c: f"heuristic, {c['setup']}" + _sight(c))
     jobs = []
     for setup in config.setups:
         for encoding in config.encodings:
@@ -371,10 +481,14 @@ def run(config: CurriculumConfig | None = None) -> Result:
                 jobs.append((config, setup, encoding, "dagger", config.budget, tuple(config.test_sizes), str(cache)))
             for schedule in config.schedules:
                 jobs.append((config, setup, encoding, "curriculum", schedule, tuple(config.test_sizes), str(cache)))
+    for encoding in config.encodings:
+        jobs += [(config, "chapter2", encoding, "bc", config.budget, vision_sizes, str(cache), r) for r in radii]
     cells = run_cells(config.study, _policy_cell, jobs, config.n_jobs, config.verbose, "policies",
-                      lambda c: f"{c['name']} ({c['setup']}, {c['encoding']}): {c['n_samples']} samples, {c['epochs']} epochs")
-    heuristic = rows_of(heuristic_cells)
-    everything = rows_of(cells)
+                      lambda c: f"{c['name']} ({c['setup']}, {c['encoding']}{_sight(c)}): {c['n_samples']} samples, "
+                                f"{c['epochs']} epochs")
+    seeing = [c for c in heuristic_cells + cells if c.get("vision_radius") is not None]
+    heuristic = rows_of([c for c in heuristic_cells if c.get("vision_radius") is None])
+    everything = rows_of([c for c in cells if c.get("vision_radius") is None])
     trained_on = everything[everything["n_sheep"] == config.train_sheep]
     curve = trained_on[trained_on["kind"] == "bc"].copy()
     curve["demos"] = curve["policy"].str.split(" ").str[1].astype(int)
@@ -382,6 +496,7 @@ def run(config: CurriculumConfig | None = None) -> Result:
     budget_names = {f"bc {config.budget}", f"dagger {config.budget}", *(f"curriculum {s}" for s in config.schedules)}
     grid = everything[everything["policy"].isin(budget_names) & everything["n_sheep"].isin(config.test_sizes)]
     table = grid_table(grid, heuristic.assign(encoding="-"))
+    vision = vision_table(rows_of(seeing), heuristic, grid, config)
 
     heuristic_check = []
     for row in heuristic[heuristic["n_sheep"].isin(config.heuristic_sizes)].itertuples():
@@ -400,10 +515,12 @@ def run(config: CurriculumConfig | None = None) -> Result:
     heuristic.to_csv(out / "heuristic.csv", index=False)
     curve.to_csv(out / "curve.csv", index=False)
     grid.to_csv(out / "grid.csv", index=False)
-    figures = {"curve": out / "curve.png", "grid": out / "grid.png"}
+    vision.to_csv(out / "vision.csv", index=False)
+    figures = {"curve": out / "curve.png", "grid": out / "grid.png", "vision": out / "vision.png"}
     curve_figure(curve, heuristic, config.train_sheep).savefig(figures["curve"], dpi=110)
     grid_figure(grid, heuristic).savefig(figures["grid"], dpi=110)
-    findings = _findings(config, grid, heuristic_check)
+    vision_figure(vision).savefig(figures["vision"], dpi=110)
+    findings = _findings(config, grid, heuristic_check) + _vision_findings(vision)
     summary = {
         "settings": config.record(),
         "reference": json_ready({k: ({str(n): v for n, v in r.items()} if isinstance(r, dict) else r)
@@ -412,11 +529,14 @@ def run(config: CurriculumConfig | None = None) -> Result:
         "slopes": slopes,
         "grid": {f"{s}|{e}|{p}": {str(n): float(v) for n, v in values.items() if not math.isnan(v)}
                  for (s, e, p), values in table.iterrows()},
+        "vision": {f"{'all' if math.isinf(r.vision_radius) else f'{r.vision_radius:g}'}|{r.n_sheep}|{r.dog}":
+                   float(r.success_rate) for r in vision.itertuples()},
         "findings": findings,
     }
     seconds = clock()
-    return finish(Result(config, out, {"heuristic": heuristic, "curve": curve, "grid": grid}, figures, seconds=seconds),
-                  summary, _markdown(config, summary, heuristic, curve, table), shown=findings)
+    return finish(Result(config, out, {"heuristic": heuristic, "curve": curve, "grid": grid, "vision": vision}, figures,
+                         seconds=seconds),
+                  summary, _markdown(config, summary, heuristic, curve, table, vision), shown=findings)
 
 
 def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
@@ -427,16 +547,19 @@ def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
         rows.append(("heuristic in the chapter 3 setup (shepherd_gym)", ", ".join(r["reference"] for r in check),
                      ", ".join(f"{r['successes']}/{r['n_episodes']}" for r in check)))
     rows += [("curriculum vs plain cloning", "(not in the thesis)", line) for line in summary.get("findings", [])[1:3]]
+    rows += [("limited-vision dog by cloning", "(not in the thesis)", line)
+             for line in summary.get("findings", []) if line.startswith("limited vision")][:2]
     return rows
 
 
 #: the reduced sizes of ``python -m studies reproduce --quick`` (``make run``): a smoke run of the
 #: pipeline (chapter 2, the relative encoding, one schedule, 10 demonstrations, 20 episodes at 25
-#: and 70 sheep), kept small so that ``make run`` stays within its budget; the full sizes are the
+#: and 70 sheep; one vision radius, 20, at 25 sheep), kept small so that ``make run`` stays within its budget; the full sizes are the
 #: defaults
 REDUCED = {
     "setups": ("chapter2",), "encodings": ("relative",), "curve_demos": (5,), "test_sizes": (25, 70),
     "budget": 10, "schedules": ("5,10,25",), "dagger_rounds": 0, "eval_episodes": 20, "heuristic_sizes": (25,),
+    "vision_radii": (20.0,), "vision_sizes": (25,),
 }
 
 #: the study's definition: its command line and ``python -m studies reproduce`` entry
@@ -449,7 +572,7 @@ main = STUDY.main
 reproduce = STUDY.reproduce
 
 __all__ = ["REFERENCE", "STUDY", "CurriculumConfig", "curve_figure", "grid_figure", "grid_table", "headline_rows",
-           "main", "reproduce", "rows_of", "run"]
+           "main", "reproduce", "rows_of", "run", "vision_figure", "vision_table"]
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

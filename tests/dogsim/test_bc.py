@@ -269,6 +269,19 @@ def test_a_recipe_trains_its_steps_and_dagger_goes_on_from_its_saved_plain_stage
         CloningRecipe(encoding="polar")
 
 
+def test_a_recipe_with_a_vision_radius_clones_the_limited_vision_heuristic():
+    from dogsim.bc import CloningRecipe
+    from dogsim.env import HerdingConfig
+
+    recipe = CloningRecipe(n_sheep=6, n_demos=2, epochs=1, hidden_layer_sizes=[8], max_steps=30, vision_radius=15.0)
+    assert recipe.config().vision_radius == 15.0 and CloningRecipe().config().vision_radius is None
+    seeing = collect_demonstrations(6, 2, 0, max_steps=30, config=HerdingConfig(vision_radius=15.0))
+    np.testing.assert_array_equal(recipe.demonstrations().observations, seeing.observations)
+    assert not np.array_equal(seeing.observations, collect_demonstrations(6, 2, 0, max_steps=30).observations)
+    with pytest.raises(ValueError, match="vision_radius must be None or a positive finite number, got 0"):
+        CloningRecipe(vision_radius=0)
+
+
 # -- curriculum ----------------------------------------------------------------------------------
 
 

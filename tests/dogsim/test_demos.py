@@ -131,6 +131,18 @@ def test_the_relative_encoding_is_invariant_to_translation_and_scaled_by_f_n():
     assert a.shape == (3, ENCODINGS["relative"].n_features)
 
 
+def test_the_relative_encoding_with_limited_vision_is_of_the_sheep_the_dog_sees():
+    sheep = np.array([[[100.0, 100.0], [104.0, 100.0], [180.0, 100.0]]])
+    dog = np.array([[90.0, 100.0]])
+    limited = relative_encoding(HerdingState.from_arrays(sheep, dog, config=HerdingConfig(vision_radius=20.0)))
+    # the same as full vision of the two sheep it sees (N = 2 in f_N)
+    np.testing.assert_allclose(limited, relative_encoding(HerdingState.from_arrays(sheep[:, :2], dog)))
+    blind = relative_encoding(HerdingState.from_arrays(sheep, np.array([[10.0, 10.0]]),
+                                                       config=HerdingConfig(vision_radius=20.0)))
+    np.testing.assert_allclose(blind[0, [0, 1, 2, 3, 4, 5, 11, 12, 13]], 0.0)  # sees none: centre = dog
+    assert np.isfinite(blind).all()
+
+
 def test_demonstrations_in_the_relative_encoding():
     demos = collect_demonstrations(8, 2, 1, encoding="relative", max_steps=20)
     assert demos.observations.shape == (40, 14) and demos.encoding == "relative"

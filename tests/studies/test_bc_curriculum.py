@@ -37,6 +37,19 @@ def test_the_study_writes_both_setups_side_by_side(study):
     assert "shepherd_gym" in report and "curriculum 3,6" in report
 
 
+def test_the_limited_vision_clones_sit_beside_their_heuristic(study):
+    out = study.out
+    assert (out / "vision.csv").is_file() and (out / "vision.png").read_bytes()[:4] == b"\x89PNG"
+    vision = study.tables["vision"]
+    assert set(vision["dog"]) == {"heuristic", "BC (relative)"}
+    assert sorted(vision["vision_radius"].unique()) == [20.0, float("inf")]
+    summary = json.loads((out / "summary.json").read_text())
+    assert {"20|6|heuristic", "20|6|BC (relative)", "all|6|heuristic", "all|6|BC (relative)"} <= set(summary["vision"])
+    assert "Limited vision" in (out / "report.md").read_text()
+    # the vision cells stay out of the curve and the equal-budget grid
+    assert study.tables["grid"]["vision_radius"].isna().all()
+
+
 def test_a_rerun_reuses_every_cell(study):
     again = bc_curriculum.run(study.config)
     assert again.tables["grid"].equals(study.tables["grid"])
