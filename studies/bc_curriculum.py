@@ -78,8 +78,9 @@ from studies._common import (
     optional,
     positive_int,
     positive_ints,
-    positive_numbers,
+    positive_number,
     run_cells,
+    sequence_of,
     setting,
     start,
 )
@@ -121,6 +122,8 @@ class CurriculumConfig(StudyConfig):
         Demonstration episodes of every policy of the equal-budget comparison.
     schedules : tuple of str, default ("5,10,25", "10,25,50", "5::15,10::25,25")
     dagger_rounds : int, default 2
+    compare_setups : tuple of str, default ("chapter2", "chapter3")
+        The setups where DAgger and the curricula are trained (plain cloning runs in every setup).
     heuristic_sizes : tuple of int, default (25, 70, 100)
     seed, eval_seed : int, default 0, 1000
     epochs : int or None
@@ -147,6 +150,9 @@ class CurriculumConfig(StudyConfig):
                                          metavar="SCHEDULE", check=_schedule_check,
                                          help="curriculum schedules N[:DEMOS[:SPREAD]],... (dogsim train --curriculum)")
     dagger_rounds: int = setting(2, quick=1, check=non_negative_int, help="DAgger rounds at the equal budget (0: none)")
+    compare_setups: tuple[str, ...] = setting(SETUPS, check=items_of(SETUPS),
+                                              help="the setups where DAgger and the curricula are trained beside plain "
+                                                   "cloning (plain cloning and the curve run in every setup)")
     heuristic_sizes: tuple[int, ...] = setting((25, 70, 100), quick=(6,), metavar="N", check=positive_ints,
                                                help="flock sizes of the heuristic's check against shepherd_gym's")
     seed: int = setting(0, check=non_negative_int, help="training seed")
@@ -159,8 +165,8 @@ class CurriculumConfig(StudyConfig):
     dagger_episodes: int = dog_setting("dagger_episodes")
     dagger_epochs: int = dog_setting("dagger_epochs")
     n_jobs: int = dog_setting("n_jobs")
-    vision_radii: tuple[float, ...] = setting((10.0, 20.0, 40.0, 80.0), quick=(20.0,), metavar="R",
-                                              check=positive_numbers, parse=float,
+    vision_radii: tuple[float, ...] = setting((10.0, 20.0, 40.0, 80.0), quick=(20.0,), metavar="R", nargs="*",
+                                              check=sequence_of(positive_number, empty=True),
                                               help="vision radii of the limited-vision heuristic and its clones "
                                                    "(chapter 2; none: no vision section)")
     vision_sizes: tuple[int, ...] = setting((25, 100), quick=(6,), metavar="N", check=positive_ints,
@@ -284,13 +290,15 @@ def vision_table(vision: pd.DataFrame, heuristic: pd.DataFrame, grid: pd.DataFra
     One row per (radius, N, dog), the dog ``"heuristic"`` or ``"BC (<encoding>)"``; the full-vision
     rows (radius ``inf``) are the chapter 2 heuristic's and the equal-budget plain cloning's.
     """
+    columns = ["vision_radius", "n_sheep", "dog", "successes", "n_episodes", "success_rate", "ci95_low", "ci95_high",
+               "median_steps"]
+    if vision.empty:
+        return pd.DataFrame(columns=columns)
     full = pd.concat([heuristic[heuristic["setup"] == "chapter2"],
                       grid[(grid["setup"] == "chapter2") & (grid["policy"] == f"bc {config.budget}")]])
     full = full[full["n_sheep"].isin(config.vision_sizes)].assign(vision_radius=math.inf)
     rows = pd.concat([vision.assign(vision_radius=vision["vision_radius"].astype(float)), full], ignore_index=True)
     rows["dog"] = np.where(rows["kind"] == "heuristic", "heuristic", "BC (" + rows["encoding"] + ")")
-    columns = ["vision_radius", "n_sheep", "dog", "successes", "n_episodes", "success_rate", "ci95_low", "ci95_high",
-               "median_steps"]
     return rows[columns].sort_values(["n_sheep", "vision_radius", "dog"]).reset_index(drop=True)
 
 
@@ -477,6 +485,8 @@ def run(config: CurriculumConfig | None = None) -> Result:
                 if t != config.budget:
                     jobs.append((config, setup, encoding, "bc", int(t), (config.train_sheep,), str(cache)))
             jobs.append((config, setup, encoding, "bc", config.budget, tuple(config.test_sizes), str(cache)))
+            if setup not in config.compare_setups:
+                continue
             if config.dagger_rounds:
                 jobs.append((config, setup, encoding, "dagger", config.budget, tuple(config.test_sizes), str(cache)))
             for schedule in config.schedules:
@@ -516,10 +526,12 @@ def run(config: CurriculumConfig | None = None) -> Result:
     curve.to_csv(out / "curve.csv", index=False)
     grid.to_csv(out / "grid.csv", index=False)
     vision.to_csv(out / "vision.csv", index=False)
-    figures = {"curve": out / "curve.png", "grid": out / "grid.png", "vision": out / "vision.png"}
+    figures = {"curve": out / "curve.png", "grid": out / "grid.png"}
     curve_figure(curve, heuristic, config.train_sheep).savefig(figures["curve"], dpi=110)
     grid_figure(grid, heuristic).savefig(figures["grid"], dpi=110)
-    vision_figure(vision).savefig(figures["vision"], dpi=110)
+    if len(vision):
+        figures["vision"] = out / "vision.png"
+        vision_figure(vision).savefig(figures["vision"], dpi=110)
     findings = _findings(config, grid, heuristic_check) + _vision_findings(vision)
     summary = {
         "settings": config.record(),
