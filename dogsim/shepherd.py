@@ -242,6 +242,60 @@ def search_targets(
     return look + radius[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
 
 
+
+def large_flock_rules(
+    count: FloatArray, radius: FloatArray, r_a: float, r_s: float, cluster_size: int | None, standoff: float
+) -> tuple[FloatArray, FloatArray]:
+    """The collecting threshold and the driving distance of the dogs of large flocks.
+
+    Strömbom's rules scale with N: the dog collects while a sheep is further than
+    ``f_N = r_a N^(2/3)`` from the centre and drives from ``r_a sqrt(N)`` behind it. For
+    N = 1000 that is 200 m and 63 m: a flock spread over a 158 m square is never collected, and a
+    gathered one (much denser than ``r_a sqrt(N)`` assumes, its radius about 15 m) is driven
+    from so far that only its rear is within the dog's reach ``r_s`` (65 m): the flock creeps.
+    For flocks larger than ``cluster_size`` both are capped:
+
+    * threshold ``r_a min(N, cluster_size)^(2/3)`` (68 m for 200): gather until the flock is
+      as cohesive as one the heuristic can drive;
+    * driving distance ``min(r_a sqrt(N), radius + standoff r_s)``: behind the flock's edge by
+      a fixed share of ``r_s``, so that the whole flock is within the dog's reach and walks.
+
+    Flocks up to ``cluster_size`` (or every flock, with ``cluster_size=None``) get the
+    heuristic's ``f_N`` and ``r_a sqrt(N)``.
+
+    Parameters
+    ----------
+    count : ndarray of shape (n_rows,)
+        Number of sheep (seen) per row.
+    radius : ndarray of shape (n_rows,)
+        The flock's radius (the controllers use 1.5 times the sheep's mean distance from the
+        centre: the radius of a uniform disc).
+    r_a, r_s : float
+        The sheep's interaction and flight distances.
+    cluster_size : int or None
+    standoff : float
+        The driving distance beyond the flock's edge, as a share of ``r_s``.
+
+    Returns
+    -------
+    threshold, distance : ndarray of shape (n_rows,)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> threshold, distance = large_flock_rules(np.array([100.0, 1000.0]), np.array([10.0, 15.0]), 2.0, 65.0, 200, 0.5)
+    >>> threshold.round(1), distance.round(1)
+    (array([43.1, 68.4]), array([20. , 47.5]))
+    """
+    count = np.asarray(count, dtype=float)
+    limit = np.inf if cluster_size is None else float(cluster_size)
+    large = count > limit
+    threshold = r_a * np.minimum(count, limit) ** (2.0 / 3.0)
+    heuristic = r_a * np.sqrt(count)
+    distance = np.where(large, np.minimum(heuristic, np.asarray(radius, dtype=float) + standoff * r_s), heuristic)
+    return threshold, distance
+
+
 def heuristic_targets(
     furthest: EpisodeVectors,
     furthest_distance: FloatArray,
@@ -667,8 +721,16 @@ class CooperativeDogs:
         driving_speed: float | None = None,
         stop_distance: float | None = None,
         outrun_step: float = 30.0,
+        cluster_size: int | None = 200,
+        standoff: float = 0.5,
     ) -> None:
+        from forcefit.validation import positive_int
+
         number(0, 360)(arc, "arc")
+        optional(positive_int)(cluster_size, "cluster_size")
+        number(0, 1)(standoff, "standoff")
+        self.cluster_size = cluster_size
+        self.standoff = standoff
         number(0, 180, low_open=True)(outrun_step, "outrun_step")
         self.outrun_step = outrun_step
         optional(positive_number)(speed, "speed")
@@ -680,7 +742,7 @@ class CooperativeDogs:
         self.stop_distance = stop_distance
 
     def __repr__(self) -> str:
-        defaults = {"arc": 90.0, "outrun_step": 30.0}
+        defaults = {"arc": 90.0, "outrun_step": 30.0, "cluster_size": 200}
         shown = [f"{k}={v!r}" for k, v in vars(self).items() if v is not None and defaults.get(k) != v]
         return f"CooperativeDogs({', '.join(shown)})"
 
@@ -717,14 +779,19 @@ class CooperativeDogs:
         theta, distance = angle(sheep)
         # the seen sheep in order of angle, split into k parts of equal size
         order_key = np.where(seen, theta, np.inf)
-        position = np.argsort(np.argsort(order_key, axis=1, kind="stable"), axis=1, kind="stable")
+        order = np.argsort(order_key, axis=1, kind="stable")
+        position = np.empty_like(order)
+        np.put_along_axis(position, order, np.broadcast_to(np.arange(n_sheep), order.shape), axis=1)
         part = np.minimum(position * k // np.maximum(count, 1.0)[:, None].astype(np.intp), k - 1)
         mine = (part[:, None, :] == np.arange(k)[None, :, None]) & seen[:, None, :]  # (n, part, sheep)
         masked = np.where(mine, distance[:, None, :], -1.0)
         index = np.argmax(masked, axis=2)
         furthest_distance = np.take_along_axis(masked, index[..., None], axis=2)[..., 0]
         furthest = sheep[np.arange(n)[:, None], index]
-        collecting = furthest_distance > (r_a * count ** (2.0 / 3.0))[:, None]
+        mean_distance = np.where(seen, distance, 0.0).sum(axis=1) / np.maximum(count, 1.0)
+        threshold, reach = large_flock_rules(count, 1.5 * mean_distance, r_a, float(config.flock.r_s),
+                                             self.cluster_size, self.standoff)
+        collecting = furthest_distance > threshold[:, None]
         collect_point = furthest + r_a * unit_vectors(furthest - centre[:, None, :])
         # the targets: the collecting parts' points first, then the arc slots of the other dogs
         first = np.argsort(~collecting, axis=1, kind="stable")
@@ -735,7 +802,7 @@ class CooperativeDogs:
         alpha = np.where(drivers > 1, slot_index / np.maximum(drivers - 1, 1) - 0.5, 0.0) * math.radians(self.arc)
         cos, sin = np.cos(alpha), np.sin(alpha)
         slot = np.stack([cos * bx - sin * by, sin * bx + cos * by], axis=-1)
-        drive_point = centre[:, None, :] + (r_a * np.sqrt(count))[:, None, None] * slot
+        drive_point = centre[:, None, :] + reach[:, None, None] * slot
         ordered_collect = np.take_along_axis(collect_point, first[..., None], axis=1)
         is_collect = place < n_collect
         part_target = np.where(is_collect[..., None], ordered_collect, drive_point)  # (n, target, 2)
@@ -743,7 +810,6 @@ class CooperativeDogs:
         target = np.take_along_axis(part_target, owner[..., None], axis=1)
         collecting = np.take_along_axis(is_collect, owner, axis=1)
         # the outrun: a dog whose straight way to its target crosses the flock goes round it
-        mean_distance = np.where(seen, distance, 0.0).sum(axis=1) / np.maximum(count, 1.0)
         clearance = 1.5 * mean_distance + 2.0 * r_a
         target = outrun(dogs, target, centre, clearance, self.outrun_step)
         searching = np.broadcast_to((count == 0)[:, None], (n, k))
@@ -869,10 +935,13 @@ class ClusterDog:
         speed: float | None = None,
         driving_speed: float | None = None,
         stop_distance: float | None = None,
+        standoff: float = 0.5,
     ) -> None:
         from forcefit.validation import positive_int
 
         positive_int(cluster_size, "cluster_size")
+        number(0, 1)(standoff, "standoff")
+        self.standoff = standoff
         optional(positive_number)(link, "link")
         self.cluster_size = cluster_size
         self.link = link
@@ -883,7 +952,7 @@ class ClusterDog:
         return f"ClusterDog({', '.join(shown)})"
 
     def get_params(self) -> dict[str, Any]:
-        return {"cluster_size": self.cluster_size, "link": self.link, **vars(self._dog)}
+        return {"cluster_size": self.cluster_size, "link": self.link, "standoff": self.standoff, **vars(self._dog)}
 
     def command(self, state: HerdView) -> DogCommand:
         """The dog's move for every episode of ``state``."""
@@ -905,7 +974,11 @@ class ClusterDog:
         # a lone sheep is collected as the heuristic does: r_a beyond it
         where = np.where((size == 1)[:, None], sheep[np.arange(n), index], where)
         behind = where + (r_a * np.sqrt(size))[:, None] * unit_vectors(where - centre)
-        drive = centre + (r_a * math.sqrt(n_sheep)) * unit_vectors(centre - np.asarray(state.goal, dtype=float))
+        offset = sheep - centre[:, None, :]
+        radius = 1.5 * np.sqrt(np.einsum("bnk,bnk->bn", offset, offset)).mean(axis=1)
+        _, reach = large_flock_rules(np.full(n, float(n_sheep)), radius, r_a, float(config.flock.r_s),
+                                     self.cluster_size, self.standoff)
+        drive = centre + reach[:, None] * unit_vectors(centre - np.asarray(state.goal, dtype=float))
         target = np.where(gathering[:, None], behind, drive)
         d = self._dog
         speed = float(config.dog_speed) if d.speed is None else float(d.speed)
@@ -933,6 +1006,7 @@ __all__ = [
     "furthest_sheep",
     "heuristic_targets",
     "is_collecting",
+    "large_flock_rules",
     "nearest_sheep_distance",
     "perceive",
     "Perception",
