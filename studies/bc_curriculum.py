@@ -122,6 +122,8 @@ class CurriculumConfig(StudyConfig):
         Demonstration episodes of every policy of the equal-budget comparison.
     schedules : tuple of str, default ("5,10,25", "10,25,50", "5::15,10::25,25")
     dagger_rounds : int, default 2
+    curve_setups : tuple of str, default ("chapter2", "chapter3")
+        The setups where the learning curve is trained.
     compare_setups : tuple of str, default ("chapter2", "chapter3")
         The setups where DAgger and the curricula are trained (plain cloning runs in every setup).
     heuristic_sizes : tuple of int, default (25, 70, 100)
@@ -150,6 +152,9 @@ class CurriculumConfig(StudyConfig):
                                          metavar="SCHEDULE", check=_schedule_check,
                                          help="curriculum schedules N[:DEMOS[:SPREAD]],... (dogsim train --curriculum)")
     dagger_rounds: int = setting(2, quick=1, check=non_negative_int, help="DAgger rounds at the equal budget (0: none)")
+    curve_setups: tuple[str, ...] = setting(SETUPS, check=items_of(SETUPS),
+                                            help="the setups where the learning curve is trained (the equal-budget "
+                                                 "plain cloning is its point at t = budget everywhere)")
     compare_setups: tuple[str, ...] = setting(SETUPS, check=items_of(SETUPS),
                                               help="the setups where DAgger and the curricula are trained beside plain "
                                                    "cloning (plain cloning and the curve run in every setup)")
@@ -481,7 +486,7 @@ def run(config: CurriculumConfig | None = None) -> Result:
     jobs = []
     for setup in config.setups:
         for encoding in config.encodings:
-            for t in config.curve_demos:
+            for t in config.curve_demos if setup in config.curve_setups else ():
                 if t != config.budget:
                     jobs.append((config, setup, encoding, "bc", int(t), (config.train_sheep,), str(cache)))
             jobs.append((config, setup, encoding, "bc", config.budget, tuple(config.test_sizes), str(cache)))
