@@ -695,7 +695,13 @@ class CooperativeDogs:
       plus a margin) goes round the flock instead (:func:`outrun`), as a sheepdog does, rather
       than through it;
     * the speed and the stop rule are the heuristic's; with limited vision, dogs that see no
-      sheep (none of them does) search as :class:`HeuristicDog` does.
+      sheep (none of them does) search as :class:`HeuristicDog` does;
+    * **large flocks** (more than ``cluster_size`` sheep seen): the threshold and the arc's
+      radius of :func:`large_flock_rules`, as for :class:`ClusterDog`: the parts are collected
+      while a sheep is further than ``r_a cluster_size^(2/3)`` (68 m) from the centre, so a
+      spread flock of 2000 is gathered by every dog at once (``f_N`` would be 317 m: never),
+      and the drivers stand ``R + standoff r_s`` behind the centre (``R`` the flock's radius)
+      instead of ``r_a sqrt(N)``, close enough for the whole flock to be within their reach.
 
     Parameters
     ----------
@@ -705,6 +711,10 @@ class CooperativeDogs:
         How far round the flock (degrees) the outrun's waypoint lies ahead of the dog.
     speed, driving_speed, stop_distance : float, optional
         As for :class:`HeuristicDog`.
+    cluster_size : int or None, default 200
+        Flocks up to this size get the heuristic's ``f_N`` and ``r_a sqrt(N)``; None: every flock.
+    standoff : float, default 0.5
+        The drivers' distance beyond the edge of a large flock, as a share of ``r_s``.
 
     Examples
     --------
@@ -890,21 +900,31 @@ def cluster_labels(sheep: FlockArray, link: float) -> tuple[np.ndarray, np.ndarr
 class ClusterDog:
     """One dog for large flocks: it gathers the flock cluster by cluster, then drives it.
 
-    The plain heuristic collects only while a sheep is further than ``f_N = r_a N^(2/3)`` from
-    the centre of mass, which for N = 1000 is 200 m: a large flock is driven while spread out,
-    and the sheep beyond the dog's reach (r_s) stand where they are. This dog (for flocks larger
-    than ``cluster_size``; smaller flocks get the heuristic's rules exactly) instead
+    The idea is the thesis's reference [19] for N > 200: pick a cluster, bring it into the main
+    group, repeat, and drive only once the flock is cohesive. Why the plain heuristic fails
+    there: it collects only while a sheep is further than ``f_N = r_a N^(2/3)`` from the centre
+    of mass (200 m for N = 1000, more than a 158 m start square's half diagonal), so a large
+    flock is driven while spread out, and the sheep beyond the dog's reach (r_s) stand where
+    they are. This dog (for flocks larger than ``cluster_size``; smaller flocks get the
+    heuristic's rules exactly) instead
 
     * **gathers** while any sheep is further than ``r_a min(N, cluster_size)^(2/3)`` from the
-      centre of mass (68 m for the default 200): it splits the flock into clusters
-      (:func:`cluster_labels`, cells of side ``link``), takes the cluster of the furthest sheep
-      and heads for the point ``r_a max(1, sqrt(n_c))`` behind that cluster's centre on the line
-      from the flock's centre, pushing the whole cluster (n_c sheep) towards the flock, one
-      cluster after another;
-    * **drives** otherwise, as the heuristic does: to ``COM + r_a sqrt(N) unit(COM - goal)``.
+      centre of mass (68 m for the default 200, :func:`large_flock_rules`): it splits the flock
+      into clusters (:func:`cluster_labels`, cells of side ``link``), takes the cluster of the
+      sheep furthest from the centre (the one furthest from the main group) and heads for the
+      point ``r_a max(1, sqrt(n_c))`` behind that cluster's centre on the line from the flock's
+      centre, pushing the whole cluster (n_c sheep) towards the flock, one cluster after
+      another (a lone sheep: r_a beyond it, the heuristic's collecting point);
+    * **drives** otherwise, from ``COM + d unit(COM - goal)`` with ``d = min(r_a sqrt(N),
+      R + standoff r_s)``, ``R`` the gathered flock's radius (1.5 times the sheep's mean
+      distance from the centre). The heuristic's ``r_a sqrt(N)`` (63 m for N = 1000) assumes a
+      flock as wide as that; a gathered flock of 1000 is about 15 m wide, so from 63 m the dog
+      reaches only its rear within r_s = 65 m and the flock creeps (about 0.1 m a step, where a
+      sheep walks 1). From ``R + r_s / 2`` the whole flock is within reach and walks.
 
     The speed and the stop rule are the heuristic's (:class:`HeuristicDog`); it sees every
-    sheep and herds one dog (the first).
+    sheep and herds one dog (the first). The clusters are found for all episodes at once
+    (one ``scipy.ndimage.label`` over the stacked grids), no loop over sheep or episodes.
 
     Parameters
     ----------
@@ -915,6 +935,8 @@ class ClusterDog:
         Cell side of the clusters; default ``2 r_a``.
     speed, driving_speed, stop_distance : float, optional
         As for :class:`HeuristicDog`.
+    standoff : float, default 0.5
+        The driving distance beyond the gathered flock's edge, as a share of ``r_s``.
 
     Examples
     --------

@@ -210,3 +210,27 @@ def test_cooperative_dogs_herd_a_flock_home():
 
     result = run(CooperativeDogs(), n_sheep=30, n_episodes=4, seed=0, config=HerdingConfig(n_dogs=2))
     assert result.success.mean() >= 0.75
+
+
+def test_large_flocks_are_gathered_below_68_m_and_driven_from_the_flocks_edge():
+    from dogsim.shepherd import ClusterDog, CooperativeDogs, large_flock_rules
+
+    rng = np.random.default_rng(0)
+    sheep = rng.uniform(140.0, 160.0, (1, 1000, 2))  # a gathered flock of 1000, radius about 10 m
+    centre = sheep[0].mean(axis=0)
+    radius = 1.5 * np.linalg.norm(sheep[0] - centre, axis=1).mean()
+    dog = np.array([[230.0, 230.0]])
+    behind = centre / np.linalg.norm(centre)
+    for controller, dogs in ((ClusterDog(), dog), (CooperativeDogs(), np.stack([dog, dog + 10.0], axis=1))):
+        command = controller.command(HerdingState.from_arrays(sheep, dogs))
+        assert not np.asarray(command.collecting).any()
+        targets = np.asarray(command.target).reshape(-1, 2)
+        # r_s / 2 = 32.5 m beyond the edge, not r_a sqrt(1000) = 63 m behind the centre
+        np.testing.assert_allclose(np.linalg.norm(targets - centre, axis=1), radius + 32.5)
+        assert (((targets - centre) @ behind) / (radius + 32.5) > 0.7).all()  # behind, within the 90 degree arc
+    # 200 sheep or fewer: the heuristic's f_N and r_a sqrt(N); more: the threshold capped at 200
+    threshold, distance = large_flock_rules(np.array([200.0, 2000.0]), np.array([50.0, 60.0]), 2.0, 65.0, 200, 0.5)
+    np.testing.assert_allclose(threshold, [collecting_threshold(200, 2.0)] * 2)
+    np.testing.assert_allclose(distance, [2.0 * math.sqrt(200), 2.0 * math.sqrt(2000)])  # edge + 32.5 is further
+    spread = np.concatenate([sheep[0, :-1], [[150.0, 230.0]]])[None]  # one sheep 80 m out: gather
+    assert ClusterDog().command(HerdingState.from_arrays(spread, dog)).collecting.all()
