@@ -33,6 +33,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -45,6 +46,7 @@ from sklearn.neural_network import MLPClassifier
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 
+from dogsim._network import ACTIVATIONS, Network, train_epoch
 from dogsim._typing import Actions, IntArray, Observations
 from dogsim.demos import STOPPED_CHOICES, Demonstrations, collect_demonstrations, label_states
 from dogsim.encodings import get_encoding
@@ -70,14 +72,18 @@ SAVE_FORMAT = "dogsim.bc.BCPolicy"
 SAVE_FORMAT_VERSION = 1
 
 _DTYPES = {"float32": np.float32, "float64": np.float64}
+#: who runs the epochs of :meth:`BCPolicy.fit` (``BCPolicy.trainer``): the numpy loop of
+#: ``dogsim._network`` or the estimator's own ``MLPClassifier.partial_fit`` (the reference)
+TRAINERS = ("numpy", "sklearn")
 #: Adam's step-size schedules over the epochs of a fit (``BCPolicy.lr_schedule``)
 LR_SCHEDULES = ("constant", "linear")
 
 #: the training of :class:`BCPolicy` when ``max_iter``, ``learning_rate_init`` or ``lr_schedule``
 #: is None, per encoding: the thesis encoding 80 epochs, the relative one 20, both at a constant
-#: step of 1e-3. (Shorter trainings of the thesis encoding, 40 epochs with the step falling
-#: linearly from 2e-3, or 25 from 3e-3, or early stopping on held-out episodes, herded worse;
-#: the measurements are on ``docs/studies/performance.md``.)
+#: step of 1e-3. (Trainings of the thesis encoding with a third of the computation, 25 epochs
+#: with the step falling linearly from 3e-3, larger or smaller batches, or early stopping on
+#: held-out episodes, herded 14-26 points worse at 25 sheep on paired episodes; the
+#: measurements are on ``docs/studies/performance.md``.)
 DEFAULT_TRAINING: dict[str, dict[str, Any]] = {
     "thesis": {"epochs": 80, "learning_rate_init": 1e-3, "lr_schedule": "constant"},
     "relative": {"epochs": 20, "learning_rate_init": 1e-3, "lr_schedule": "constant"},
@@ -138,17 +144,21 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
     ``1 log 1 = 0``): the cross-entropy, which is exactly the log-loss that
     :class:`~sklearn.neural_network.MLPClassifier` minimises (plus its small L2 term ``alpha``).
 
-    Training runs epoch by epoch (``partial_fit`` of the network with the eight classes fixed), so
-    that a class absent from a small data set is still a class of the policy, DAgger can continue
-    from the current weights (``warm_start``), and early stopping can hold out whole episodes.
+    Training runs epoch by epoch with the eight classes fixed, so that a class absent from a small
+    data set is still a class of the policy, DAgger can continue from the current weights and
+    Adam's moments (``warm_start``), and early stopping can hold out whole episodes. The epochs are
+    those of ``MLPClassifier(solver="adam")`` (the same initial weights' distribution, loss,
+    L2 term and Adam), run by a numpy loop over one flat float32 buffer (``dogsim._network``),
+    which takes 1.3 to 1.8 times less CPU time than the estimator's own ``partial_fit``; the
+    pipeline's network predicts with the trained weights.
 
     Parameters
     ----------
     encoding : {"thesis", "relative"}, default "thesis"
         What the policy observes (:data:`dogsim.encodings.ENCODINGS`); :meth:`observe` applies it.
     hidden_layer_sizes : tuple of int, default (256, 256, 64)
-    activation : str, default "relu"
-    solver : {"adam", "sgd"}, default "adam"
+    activation : {"relu", "tanh", "logistic", "identity"}, default "relu"
+    solver : {"adam"}, default "adam"
     alpha : float, default 1e-4
         L2 penalty of the network.
     batch_size : int, default 200
@@ -176,6 +186,10 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         epochs) instead of starting afresh.
     dtype : {"float32", "float64"}, default "float32"
         Precision of the network; float32 trains faster.
+    trainer : {"numpy", "sklearn"}, default "numpy"
+        Who runs the epochs (:data:`TRAINERS`): the numpy loop (``dogsim._network``), or
+        ``MLPClassifier.partial_fit`` itself, the reference (the same steps, slower). Adam's
+        moments carry over a warm start within one trainer.
     random_state : int or None, default None
         Seeds the initial weights, the order of the samples and the validation split.
     verbose : bool, default False
@@ -189,7 +203,9 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
     n_iter_ : int
         Epochs run in total.
     loss_curve_ : list of float
-        Training log-loss after every epoch.
+        Training log-loss of every epoch (mean over its minibatches, as scikit-learn reports it).
+    learning_rate_ : float
+        Adam's step size in the last epoch.
     validation_scores_ : list of float
         Held-out accuracy after every epoch (early stopping only).
     n_samples_fit_ : int
@@ -214,6 +230,7 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         tol: float = 1e-4,
         warm_start: bool = False,
         dtype: str = "float32",
+        trainer: str = "numpy",
         random_state: int | None = None,
         verbose: bool = False,
     ) -> None:
@@ -232,6 +249,7 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         self.tol = tol
         self.warm_start = warm_start
         self.dtype = dtype
+        self.trainer = trainer
         self.random_state = random_state
         self.verbose = verbose
 
@@ -239,8 +257,8 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
     def _check_params(self) -> None:
         get_encoding(self.encoding)
         _layer_sizes(self.hidden_layer_sizes, "hidden_layer_sizes")
-        if self.solver not in ("adam", "sgd"):
-            raise ValueError(f"solver must be 'adam' or 'sgd' (trained epoch by epoch), got {self.solver!r}")
+        one_of(("adam",))(self.solver, "solver")
+        one_of(ACTIVATIONS)(self.activation, "activation")
         non_negative_number(self.alpha, "alpha")
         positive_int(self.batch_size, "batch_size")
         optional(positive_number)(self.learning_rate_init, "learning_rate_init")
@@ -250,6 +268,7 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
         positive_int(self.n_iter_no_change, "n_iter_no_change")
         non_negative_number(self.tol, "tol")
         _fraction(self.validation_fraction, "validation_fraction")
+        one_of(TRAINERS)(self.trainer, "trainer")
         if self.dtype not in _DTYPES:
             raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
         if self.random_state is not None:
@@ -327,17 +346,24 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
             seed = self.random_state
             self._rng = np.random.RandomState(seed if seed is not None else np.random.SeedSequence().entropy % 2**32)
             scaler = StandardScaler().fit(X)
+            sizes = (X.shape[1], *(int(s) for s in self.hidden_layer_sizes), CLASSES.size)
+            self._network = Network.glorot(sizes, self._rng, self.activation, _DTYPES[self.dtype])
             network = MLPClassifier(
                 hidden_layer_sizes=tuple(int(s) for s in self.hidden_layer_sizes),
                 activation=self.activation,
                 solver=self.solver,
                 alpha=float(self.alpha),
                 batch_size=int(self.batch_size),
-                learning_rate_init=float(_default_training(self.encoding, "learning_rate_init", self.learning_rate_init)),
                 max_iter=1,
-                shuffle=True,
-                random_state=self._rng,  # a RandomState instance: it advances from epoch to epoch
+                random_state=0,
             )
+            # the estimator's own attributes (classes, layers, output activation) from one step on
+            # two samples; its weights are then replaced by the network's (dogsim._network trains them)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "batch_size larger than sample size"
+                network.partial_fit(self._check_observations(np.zeros((2, X.shape[1]))), np.array([0, 1]),
+                                    classes=CLASSES)
+            network.coefs_, network.intercepts_ = self._network.coefs, self._network.intercepts
             self.pipeline_ = Pipeline([("scale", scaler), ("mlp", network)])
             self.classes_ = CLASSES.copy()
             self.n_features_in_ = X.shape[1]
@@ -346,6 +372,13 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
             self.validation_scores_: list[float] = []
         scaled = self.pipeline_["scale"].transform(X).astype(_DTYPES[self.dtype], copy=False)
         network = self.pipeline_["mlp"]
+        if getattr(self, "_network", None) is None:  # a policy saved before dogsim._network trained it
+            self._network = Network.empty([c.shape[0] for c in network.coefs_] + [CLASSES.size], _DTYPES[self.dtype])
+            self._network.set_weights(network.coefs_, network.intercepts_)
+        net = self._network
+        network.coefs_, network.intercepts_ = net.coefs, net.intercepts  # views (a loaded policy holds copies)
+        if self.trainer == "sklearn" and not continuing and hasattr(network, "_optimizer"):
+            del network._optimizer  # a fresh Adam on these weights at the first partial_fit
 
         train = np.ones(X.shape[0], dtype=bool)
         if self.early_stopping:
@@ -357,25 +390,33 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
             train = ~np.isin(groups, held)
         X_train, y_train = (scaled, y) if train.all() else (scaled[train], y[train])
         X_held, y_held = scaled[~train], y[~train]
-        network.set_params(batch_size=min(int(self.batch_size), int(y_train.size)))
+        batch_size = min(int(self.batch_size), int(y_train.size))
         best_score, best_weights, stale = -math.inf, None, 0
         epochs = default_epochs(self.encoding) if self.max_iter is None else int(self.max_iter)
         step = float(_default_training(self.encoding, "learning_rate_init", self.learning_rate_init))
         falling = _default_training(self.encoding, "lr_schedule", self.lr_schedule) == "linear"
         for e in range(epochs):
-            if getattr(network, "_optimizer", None) is not None:  # Adam's step of this epoch
-                network._optimizer.learning_rate_init = step * (1.0 - e / epochs) if falling else step
-            network.partial_fit(X_train, y_train, classes=CLASSES)
+            self.learning_rate_ = step * (1.0 - e / epochs) if falling else step
+            if self.trainer == "numpy":
+                loss = train_epoch(net, X_train, y_train, batch_size, self.learning_rate_, float(self.alpha),
+                                   self._rng, self.activation)
+            else:  # the estimator's own epoch, in place on the same weights (the reference)
+                network.set_params(batch_size=batch_size, alpha=float(self.alpha), random_state=self._rng,
+                                   learning_rate_init=self.learning_rate_, shuffle=True)
+                if getattr(network, "_optimizer", None) is not None:
+                    network._optimizer.learning_rate_init = self.learning_rate_
+                network.partial_fit(X_train, y_train, classes=CLASSES)
+                loss = float(network.loss_)
             self.n_iter_ += 1
-            self.loss_curve_.append(float(network.loss_))
-            message = f"epoch {self.n_iter_}: log-loss {network.loss_:.4f}"
+            self.loss_curve_.append(loss)
+            message = f"epoch {self.n_iter_}: log-loss {loss:.4f}"
             if self.early_stopping:
                 score = float(network.score(X_held, y_held))
                 self.validation_scores_.append(score)
                 message += f", held-out accuracy {score:.4f}"
                 if score > best_score + float(self.tol):
                     best_score, stale = score, 0
-                    best_weights = ([c.copy() for c in network.coefs_], [b.copy() for b in network.intercepts_])
+                    best_weights = net.theta.copy()
                 else:
                     stale += 1
             if self.verbose:
@@ -383,7 +424,7 @@ class BCPolicy(ClassifierMixin, BaseEstimator):
             if self.early_stopping and stale >= int(self.n_iter_no_change):
                 break
         if best_weights is not None:
-            network.coefs_, network.intercepts_ = best_weights
+            net.theta[...] = best_weights
             self.best_validation_score_ = best_score
         self.n_samples_fit_ = int(X.shape[0])
         self.fit_seconds_ = time.perf_counter() - started
@@ -1104,6 +1145,7 @@ __all__ = [
     "SAVE_FORMAT_VERSION",
     "DEFAULT_EPOCHS",
     "DEFAULT_TRAINING",
+    "TRAINERS",
     "LR_SCHEDULES",
     "SCHEDULES",
     "BCPolicy",

@@ -175,9 +175,9 @@ BC_MAX_STEPS = 500
 #: ``bc`` benchmark trains it too, in the same run, and reports the ratio of the times
 PREVIOUS_TRAINING: dict[str, dict[str, Any]] = {
     "thesis": {"max_iter": 80, "lr_schedule": "constant", "learning_rate_init": 1e-3, "batch_size": 200,
-               "early_stopping": False},
+               "early_stopping": False, "trainer": "sklearn"},
     "relative": {"max_iter": 20, "lr_schedule": "constant", "learning_rate_init": 1e-3, "batch_size": 200,
-                 "early_stopping": False},
+                 "early_stopping": False, "trainer": "sklearn"},
 }
 
 

@@ -341,7 +341,7 @@ def test_a_linear_schedule_lowers_the_step_epoch_by_epoch_and_the_default_keeps_
     assert DEFAULT_TRAINING["thesis"]["lr_schedule"] == "constant"
     policy = BCPolicy(max_iter=4, random_state=0, learning_rate_init=2e-3, lr_schedule="linear").fit(demos)
     # after epoch e of 4 (0-based) began, Adam's step was 2e-3 * (1 - e / 4): the last one 5e-4
-    assert policy.pipeline_["mlp"]._optimizer.learning_rate_init == pytest.approx(5e-4)
+    assert policy.learning_rate_ == pytest.approx(5e-4)
     steady = BCPolicy(encoding="relative", max_iter=3, random_state=0).fit(
         collect_demonstrations(6, 2, 0, encoding="relative", max_steps=30))
-    assert steady.pipeline_["mlp"]._optimizer.learning_rate_init == 1e-3
+    assert steady.learning_rate_ == 1e-3
