@@ -40,7 +40,7 @@ class Network:
     @classmethod
     def empty(cls, sizes: Sequence[int], dtype: type = np.float32) -> Network:
         sizes = tuple(int(s) for s in sizes)
-        n = sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
+        n = sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
         zeros = lambda: np.zeros(n, dtype=dtype)  # noqa: E731
         return cls(sizes, zeros(), zeros(), zeros(), zeros())
 
@@ -61,7 +61,7 @@ class Network:
 
     def _views(self, buffer: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
         coefs, intercepts, start = [], [], 0
-        for a, b in zip(self.sizes[:-1], self.sizes[1:]):
+        for a, b in zip(self.sizes[:-1], self.sizes[1:], strict=True):
             coefs.append(buffer[start:start + a * b].reshape(a, b))
             start += a * b
             intercepts.append(buffer[start:start + b])
