@@ -229,7 +229,7 @@ def _specs(config: PerformanceConfig) -> list[tuple[str, dict[str, Any]]]:
                 cells.append((f"bc-{encoding}", {"benchmark": "bc", "encoding": encoding, "n_sheep": config.bc_sheep,
                                                  "n_demos": config.bc_demos, "eval_episodes": config.bc_eval_episodes,
                                                  "epochs": config.bc_epochs, "max_steps": config.bc_max_steps,
-                                                 **common}))
+                                                 "trainer": "numpy", **common}))  # dogsim.bc's trainer since issue 16
     return cells
 
 
