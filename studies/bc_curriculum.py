@@ -382,7 +382,7 @@ def _fmt_rate(value: Any) -> str:
 
 
 def _markdown(config: CurriculumConfig, summary: dict[str, Any], heuristic: pd.DataFrame, curve: pd.DataFrame,
-              table: pd.DataFrame, vision: pd.DataFrame) -> str:
+              table: pd.DataFrame, vision: pd.DataFrame, largest: pd.DataFrame) -> str:
     lines = ["# Behavioural cloning in the thesis's two setups, and curriculum learning", "",
              f"Training seed {config.seed}; every dog evaluated on the same {config.eval_episodes} episodes of seed "
              f"{config.eval_seed} per flock size, at most {config.max_steps} actions (95 % Wilson intervals).", "",
@@ -402,6 +402,14 @@ def _markdown(config: CurriculumConfig, summary: dict[str, Any], heuristic: pd.D
         fit = summary["slopes"][setup][encoding]
         lines.append(f"| {setup} | {encoding} | " + " | ".join(_fmt_rate(by_t.get(t)) for t in config.curve_demos)
                      + f" | {_fmt_rate(fit['slope'])} |")
+    if len(largest):
+        lines += ["", f"Plain cloning on the curve's largest t ({max(config.curve_demos)} demonstrations with "
+                  f"{config.train_sheep} sheep) at the heuristic's sizes; the thesis's dog trained on 25 sheep: 0.50 "
+                  "at 70 and 0.20 at 100 (Fig. 3.4).", "",
+                  "| setup | encoding | policy | " + " | ".join(f"N={n}" for n in largest.columns) + " |",
+                  "|---|---|---|" + "---:|" * len(largest.columns)]
+        for (setup, encoding, policy), values in largest.iterrows():
+            lines.append(f"| {setup} | {encoding} | {policy} | " + " | ".join(_fmt_rate(v) for v in values) + " |")
     lines += ["", "![learning curve](curve.png)", "",
               f"## Equal budget: {config.budget} demonstrations (plain cloning and DAgger with {config.train_sheep} "
               "sheep, curricula)", "",
@@ -484,11 +492,14 @@ def run(config: CurriculumConfig | None = None) -> Result:
     heuristic_cells = run_cells(config.study, _heuristic_cell, heuristic_jobs, config.n_jobs, config.verbose, "heuristic",
                                 lambda c: f"heuristic, {c['setup']}" + _sight(c))
     jobs = []
+    largest_sizes = tuple(sorted({config.train_sheep, *config.heuristic_sizes}))
     for setup in config.setups:
         for encoding in config.encodings:
             for t in config.curve_demos if setup in config.curve_setups else ():
                 if t != config.budget:
-                    jobs.append((config, setup, encoding, "bc", int(t), (config.train_sheep,), str(cache)))
+                    # the curve's largest t is also tested at the heuristic's sizes (the thesis's Fig. 3.4)
+                    at = (config.train_sheep,) if t != max(config.curve_demos) else largest_sizes
+                    jobs.append((config, setup, encoding, "bc", int(t), at, str(cache)))
             jobs.append((config, setup, encoding, "bc", config.budget, tuple(config.test_sizes), str(cache)))
             if setup not in config.compare_setups:
                 continue
@@ -511,6 +522,10 @@ def run(config: CurriculumConfig | None = None) -> Result:
     budget_names = {f"bc {config.budget}", f"dagger {config.budget}", *(f"curriculum {s}" for s in config.schedules)}
     grid = everything[everything["policy"].isin(budget_names) & everything["n_sheep"].isin(config.test_sizes)]
     table = grid_table(grid, heuristic.assign(encoding="-"))
+    largest = everything[(everything["policy"] == f"bc {max(config.curve_demos)}")
+                         & everything["n_sheep"].isin(config.heuristic_sizes)]
+    largest_table = (grid_table(largest, heuristic[heuristic["n_sheep"].isin(config.heuristic_sizes)].assign(encoding="-"))
+                     if len(largest) else pd.DataFrame())
     vision = vision_table(rows_of(seeing), heuristic, grid, config)
 
     heuristic_check = []
@@ -546,6 +561,8 @@ def run(config: CurriculumConfig | None = None) -> Result:
         "slopes": slopes,
         "grid": {f"{s}|{e}|{p}": {str(n): float(v) for n, v in values.items() if not math.isnan(v)}
                  for (s, e, p), values in table.iterrows()},
+        "largest_curve_point": {f"{s}|{e}|{p}": {str(n): float(v) for n, v in values.items() if not math.isnan(v)}
+                                for (s, e, p), values in largest_table.iterrows() if p != "heuristic"},
         "vision": {f"{'all' if math.isinf(r.vision_radius) else f'{r.vision_radius:g}'}|{r.n_sheep}|{r.dog}":
                    float(r.success_rate) for r in vision.itertuples()},
         "findings": findings,
@@ -553,7 +570,7 @@ def run(config: CurriculumConfig | None = None) -> Result:
     seconds = clock()
     return finish(Result(config, out, {"heuristic": heuristic, "curve": curve, "grid": grid, "vision": vision}, figures,
                          seconds=seconds),
-                  summary, _markdown(config, summary, heuristic, curve, table, vision), shown=findings)
+                  summary, _markdown(config, summary, heuristic, curve, table, vision, largest_table), shown=findings)
 
 
 def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:

@@ -16,7 +16,7 @@ from studies.bc_curriculum import CurriculumConfig
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("bc_curriculum")
     config = CurriculumConfig(out=out, quick=True, n_jobs=1, verbose=False, encodings=("relative",),
-                              curve_demos=(2, 3), test_sizes=(6,), heuristic_sizes=(25,), dagger_rounds=0,
+                              curve_demos=(2, 4), test_sizes=(6,), heuristic_sizes=(25,), dagger_rounds=0,
                               max_steps=25)
     return bc_curriculum.run(config)
 
@@ -35,6 +35,9 @@ def test_the_study_writes_both_setups_side_by_side(study):
     assert "chapter3|relative|curriculum 3,6" in keys and "chapter2|relative|bc 3" in keys
     report = (out / "report.md").read_text()
     assert "shepherd_gym" in report and "curriculum 3,6" in report
+    # the curve's largest t is also tested at the heuristic's sizes
+    assert set(summary["largest_curve_point"]["chapter3|relative|bc 4"]) == {"25"}
+    assert "curve's largest t" in report
 
 
 def test_the_limited_vision_clones_sit_beside_their_heuristic(study):
