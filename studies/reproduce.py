@@ -2,7 +2,7 @@
 
 ::
 
-    python -m studies reproduce [--quick | --full] [--out results] [--jobs N]
+    python -m studies reproduce [--quick | --full] [--out results] [--jobs N] [--at-once K]
                                 [--backend loky|dask] [--scheduler ADDRESS] [--only NAME ...]
                                 [--quiet]
     python -m studies list
@@ -16,8 +16,16 @@ figures there. Every study follows the contract of :mod:`studies._common`: the f
 ``reproduce`` its :class:`~studies._common.StudyDefinition` generates, and the report's headline
 rows are its ``headline_rows``. Modules are imported only when their study runs.
 
-:func:`reproduce` runs the studies in turn and writes ``<out>/report.md``, a self-contained
-``<out>/report.html`` (figures embedded) and ``<out>/studies.json``:
+:func:`reproduce` runs the studies and writes ``<out>/report.md``, a self-contained
+``<out>/report.html`` (figures embedded) and ``<out>/studies.json`` (with every study's wall and
+CPU seconds):
+
+- ``--at-once K`` studies run at the same time, each in a process of its own (default 2 with
+  the loky backend and 2 or more ``--jobs``: one study's serial parts run beside another's), the
+  longest first (:func:`run_order`); a study registered ``alone`` (``performance``, which
+  measures times) runs with none beside it. The log shows each study's messages in one block,
+  in the order the studies started, and the report is in registry order, whatever ran beside
+  what; the numbers are the same as one study at a time.
 
 - ``--quick`` (``make run``) runs reduced sizes, in under 10 minutes on 2 cores; ``--full`` (the
   default) the thesis's sizes (125 evaluation runs, 5-150 sheep, ...), about an hour.
@@ -41,6 +49,7 @@ import argparse
 import base64
 import html
 import importlib
+import io
 import mimetypes
 import os
 import platform
@@ -48,8 +57,8 @@ import re
 import sys
 import time
 import traceback
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager, nullcontext
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager, nullcontext, redirect_stderr, redirect_stdout
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -61,29 +70,37 @@ from studies._common import Reporter, compare_results, json_ready, reporting, wr
 
 @dataclass(frozen=True)
 class Study:
-    """A registered study: where its entry point is and what of the thesis it reproduces."""
+    """A registered study: where its entry point is and what of the thesis it reproduces.
+
+    ``alone``: the study runs with no other beside it (its results are timings). ``cost``: how
+    long it runs relative to the others, roughly (CPU seconds of ``--quick``), for
+    :func:`run_order` alone; it changes no number.
+    """
 
     entry: str
     thesis: str
+    alone: bool = False
+    cost: float = 0.0
 
 
-#: study name -> its entry and the part of the thesis it reproduces (report order)
+#: study name -> its entry and the part of the thesis it reproduces (report order); the costs are
+#: CPU seconds of ``--quick`` measured on 2 cores (Dec 2026), for the order the studies start in
 STUDIES: dict[str, Study] = {
-    "heuristic": Study("studies.heuristic:reproduce", "the heuristic dog of §2.2 (baseline of §3.4)"),
-    "sheep_recovery": Study("studies.sheep_recovery:reproduce", "the Strömbom sheep model, eq. 2.5, fitted"),
-    "harem": Study("studies.harem:reproduce", "chapter 4: Figs. 4.4-4.11, Tables 4.1-4.2"),
-    "model_selection": Study("studies.model_selection:reproduce", "beyond: libraries ranked on held-out data"),
-    "ablation": Study("studies.ablation:reproduce", "§4.3.4 (Fig. 4.11) for every term"),
-    "time_varying": Study("studies.time_varying:reproduce", "beyond: coefficients that change in time"),
-    "nonlinear": Study("studies.nonlinear:reproduce", "beyond: zone radii fitted, trajectory matching"),
-    "fish": Study("studies.fish:reproduce", "beyond: a new species (zebrafish)"),
-    "herder": Study("studies.herder:reproduce", "§5.2: the herder's own rules fitted (dog, stallion)"),
-    "kernels": Study("studies.kernels:reproduce", "beyond: interaction kernels without assumed zones"),
-    "bc_learning_curve": Study("studies.bc_learning_curve:reproduce", "§3.3: Figs. 3.2-3.3"),
-    "bc_generalisation": Study("studies.bc_generalisation:reproduce", "§3.4: Figs. 3.4-3.6"),
-    "bc_curriculum": Study("studies.bc_curriculum:reproduce", "beyond: chapter 3's own setup, curriculum learning"),
-    "large_flocks": Study("studies.large_flocks:reproduce", "§5.2: large flocks, several dogs, limited vision"),
-    "performance": Study("studies.performance:reproduce", "the toolkit's speed against its targets"),
+    "heuristic": Study("studies.heuristic:reproduce", "the heuristic dog of §2.2 (baseline of §3.4)", cost=20),
+    "sheep_recovery": Study("studies.sheep_recovery:reproduce", "the Strömbom sheep model, eq. 2.5, fitted", cost=40),
+    "harem": Study("studies.harem:reproduce", "chapter 4: Figs. 4.4-4.11, Tables 4.1-4.2", cost=9),
+    "model_selection": Study("studies.model_selection:reproduce", "beyond: libraries ranked on held-out data", cost=15),
+    "ablation": Study("studies.ablation:reproduce", "§4.3.4 (Fig. 4.11) for every term", cost=17),
+    "time_varying": Study("studies.time_varying:reproduce", "beyond: coefficients that change in time", cost=18),
+    "nonlinear": Study("studies.nonlinear:reproduce", "beyond: zone radii fitted, trajectory matching", cost=22),
+    "fish": Study("studies.fish:reproduce", "beyond: a new species (zebrafish)", cost=25),
+    "herder": Study("studies.herder:reproduce", "§5.2: the herder's own rules fitted (dog, stallion)", cost=85),
+    "kernels": Study("studies.kernels:reproduce", "beyond: interaction kernels without assumed zones", cost=37),
+    "bc_learning_curve": Study("studies.bc_learning_curve:reproduce", "§3.3: Figs. 3.2-3.3", cost=150),
+    "bc_generalisation": Study("studies.bc_generalisation:reproduce", "§3.4: Figs. 3.4-3.6", cost=130),
+    "bc_curriculum": Study("studies.bc_curriculum:reproduce", "beyond: chapter 3's own setup, curriculum learning", cost=20),
+    "large_flocks": Study("studies.large_flocks:reproduce", "§5.2: large flocks, several dogs, limited vision", cost=18),
+    "performance": Study("studies.performance:reproduce", "the toolkit's speed against its targets", alone=True, cost=14),
 }
 
 BACKENDS = ("loky", "dask")
@@ -103,11 +120,58 @@ def default_jobs() -> int:
 
 
 # -- progress ------------------------------------------------------------------------------------
-class BarReporter(Reporter):
-    """An overall bar over the studies and one bar for the running study's current stage (tqdm).
+class InOrder:
+    """Lines of several studies, written study by study in the order the studies started.
 
-    Messages scroll above the bars. Where stderr is not a terminal the bars are off and every
-    message, and each finished study, is a line.
+    The lines of the earliest-started unfinished study are written as they come; a study running
+    beside it has its lines held until every study started before it has finished. The log then
+    reads as if the studies had run one after the other, whatever ran beside what.
+
+    Parameters
+    ----------
+    write : callable
+        ``write(stream, text)`` writes one line on ``"stdout"`` or ``"stderr"``.
+    """
+
+    def __init__(self, write: Callable[[str, str], None]) -> None:
+        self.write = write
+        self.order: list[str] = []
+        self.finished: set[str] = set()
+        self.held: dict[str, list[tuple[str, str]]] = {}
+        self.shown = 0
+
+    def start(self, name: str) -> None:
+        self.order.append(name)
+
+    def line(self, name: str, text: str, stream: str = "stderr") -> None:
+        if self.shown < len(self.order) and self.order[self.shown] == name:
+            self.write(stream, text)
+        else:
+            self.held.setdefault(name, []).append((stream, text))
+
+    def finish(self, name: str) -> None:
+        self.finished.add(name)
+        while self.shown < len(self.order) and self.order[self.shown] in self.finished:
+            self.shown += 1
+            if self.shown < len(self.order):
+                for stream, text in self.held.pop(self.order[self.shown], []):
+                    self.write(stream, text)
+
+    def close(self) -> None:
+        """Write what is still held (of studies that never finished), in order."""
+        for name in self.order[self.shown:]:
+            for stream, text in self.held.pop(name, []):
+                self.write(stream, text)
+        self.shown = len(self.order)
+
+
+class BarReporter(Reporter):
+    """An overall bar over the studies and one bar per running study's current stage (tqdm).
+
+    Messages scroll above the bars, each study's in one block (:class:`InOrder`). Where stderr
+    is not a terminal the bars are off and every message, and each finished study, is a line.
+    The :class:`~studies._common.Reporter` methods (``message``, ``stage``, ``advance``) go to the
+    study started last; ``say``, ``stage_of`` and ``advance_of`` name the study.
     """
 
     def __init__(self, names: Sequence[str]) -> None:
@@ -116,38 +180,58 @@ class BarReporter(Reporter):
         self._tqdm = tqdm
         self.overall = tqdm(total=len(names), desc="studies", unit="study", position=0, file=sys.stderr,
                             disable=None, dynamic_ncols=True)
-        self.bar: Any = None
+        self.bars: dict[str, Any] = {}
+        self.lines = InOrder(lambda stream, text: tqdm.write(text, file=getattr(sys, stream)))
         self.study = ""
 
     def start(self, name: str, index: int, total: int) -> None:
         self.study = name
-        self.overall.set_postfix_str(name)
-        self.message(f"== study {index}/{total}: {name} ==")
-        self.bar = self._tqdm(total=None, desc=name, unit="task", position=1, leave=False, file=sys.stderr,
-                              disable=None, dynamic_ncols=True)
+        self.lines.start(name)
+        self.overall.set_postfix_str(", ".join(self.bars.keys() | {name}))
+        taken = {bar.pos for bar in self.bars.values()}
+        position = min(p for p in range(1, len(taken) + 2) if p not in taken)
+        self.bars[name] = self._tqdm(total=None, desc=name, unit="task", position=position, leave=False,
+                                     file=sys.stderr, disable=None, dynamic_ncols=True)
+        self.say(name, f"== study {index}/{total}: {name} ==")
 
     def finish(self, name: str, seconds: float, ok: bool) -> None:
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
+        bar = self.bars.pop(name, None)
+        if bar is not None:
+            bar.close()
         self.overall.update(1)
-        self.message(f"== {name}: {'done' if ok else 'FAILED'} in {seconds:.1f} s ==")
+        self.overall.set_postfix_str(", ".join(self.bars))
+        self.say(name, f"== {name}: {'done' if ok else 'FAILED'} in {seconds:.1f} s ==")
+        self.lines.finish(name)
+
+    def say(self, study: str, text: str, stream: str = "stderr") -> None:
+        """A line of ``study`` (on ``stream``), in its turn."""
+        self.lines.line(study, text, stream)
+
+    def stage_of(self, study: str, name: str, total: int | None) -> None:
+        bar = self.bars.get(study)
+        if bar is not None:
+            bar.reset(total=total)
+            bar.set_description(f"{study}: {name}"[:60])
+
+    def advance_of(self, study: str, n: int = 1) -> None:
+        bar = self.bars.get(study)
+        if bar is not None:
+            bar.update(n)
 
     def message(self, text: str) -> None:
-        self._tqdm.write(text, file=sys.stderr)
+        self.say(self.study, text)
 
     def stage(self, name: str, total: int | None) -> None:
-        if self.bar is not None:
-            self.bar.reset(total=total)
-            self.bar.set_description(f"{self.study}: {name}"[:60])
+        self.stage_of(self.study, name, total)
 
     def advance(self, n: int = 1) -> None:
-        if self.bar is not None:
-            self.bar.update(n)
+        self.advance_of(self.study, n)
 
     def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+        for bar in self.bars.values():
+            bar.close()
+        self.bars.clear()
+        self.lines.close()
         self.overall.close()
 
 
@@ -206,12 +290,21 @@ def backend(name: str = "loky", jobs: int = 1, scheduler: str | None = None) -> 
 # -- running -------------------------------------------------------------------------------------
 @dataclass
 class Outcome:
-    """One study's run: its result (``None`` if it failed), time and error."""
+    """One study's run: where its files are, its summary and headline rows, its times, or its error.
+
+    ``result`` is the study's :class:`~studies._common.Result` when the study ran in this process
+    (one study at a time), else ``None``; ``cpu_seconds`` is the CPU time (user and system) of
+    the process that ran the study and of its sweep workers while it ran.
+    """
 
     name: str
     seconds: float
     result: Any = None
     error: str | None = None
+    out: Path | None = None
+    summary: dict[str, Any] | None = None
+    headlines: list[tuple[str, str, str]] = field(default_factory=list)
+    cpu_seconds: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -238,6 +331,52 @@ class Reproduction:
         return iter(self.outcomes)
 
 
+def cpu_seconds() -> float:
+    """CPU seconds (user and system) of this process and of every process under it, finished or not."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    reaped = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = own.ru_utime + own.ru_stime + reaped.ru_utime + reaped.ru_stime
+    try:
+        entries = os.listdir("/proc")
+    except OSError:  # pragma: no cover - not on Linux: the finished children only
+        return total
+    tick = os.sysconf("SC_CLK_TCK")
+    children: dict[int, list[tuple[int, float]]] = {}
+    for entry in entries:
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", encoding="ascii") as stat:
+                fields = stat.read().rpartition(")")[2].split()
+        except OSError:  # gone meanwhile
+            continue
+        # ppid, then utime, stime, cutime, cstime (fields 4 and 14-17 of proc(5))
+        seconds = sum(int(v) for v in fields[11:15]) / tick
+        children.setdefault(int(fields[1]), []).append((int(entry), seconds))
+    below = [os.getpid()]
+    while below:
+        for pid, seconds in children.get(below.pop(), ()):
+            total += seconds
+            below.append(pid)
+    return total
+
+
+def _run_here(name: str, entry: str, out: Path, quick: bool, n_jobs: int, verbose: bool) -> Outcome:
+    """Study ``name`` (its :attr:`Study.entry`) run in this process, timed; a failure is its traceback."""
+    begun, cpu = time.perf_counter(), cpu_seconds()
+    try:
+        result = _resolve(entry)(out, quick, n_jobs, verbose)
+        outcome = Outcome(name, time.perf_counter() - begun, result, out=Path(result.out),
+                          summary=result.summary,
+                          headlines=headline_rows(name, result.summary, getattr(result, "config", None)))
+    except Exception:  # a failed study is reported; the others still run
+        outcome = Outcome(name, time.perf_counter() - begun, error=traceback.format_exc())
+    outcome.cpu_seconds = cpu_seconds() - cpu
+    return outcome
+
+
 def reproduce(
     out: str | Path = "results",
     quick: bool = False,
@@ -246,6 +385,7 @@ def reproduce(
     backend_name: str = "loky",
     scheduler: str | None = None,
     verbose: bool = True,
+    at_once: int | None = None,
 ) -> Reproduction:
     """Run the studies (all, or those in ``only``) into ``out`` and write the combined report.
 
@@ -263,50 +403,69 @@ def reproduce(
         A dask scheduler's address (with ``backend_name="dask"``).
     verbose : bool, default True
         Progress bars and messages on stderr.
+    at_once : int, optional
+        Studies run at the same time, each in a worker process of its own (:func:`run_order`
+        says which start first; a study registered ``alone`` runs with none beside it). Default:
+        2 with the loky backend and 2 or more ``jobs``, else 1 (one after the other in this
+        process); with the dask backend always 1. Each study's sweeps still get ``jobs`` workers,
+        and its numbers are the same either way.
 
     Returns
     -------
     Reproduction
+        The outcomes in registry order, whatever order the studies ran in.
     """
     names = list(STUDIES) if not only else [n for n in STUDIES if n in set(only)]
     unknown = sorted(set(only or ()) - set(STUDIES))
     if unknown:
         raise ValueError(f"unknown studies {unknown}; registered: {list(STUDIES)}")
     jobs = default_jobs() if jobs is None else jobs
+    positive_int(jobs, "jobs")
+    if at_once is None:
+        at_once = 2 if backend_name == "loky" and jobs >= 2 else 1
+    positive_int(at_once, "at_once")
+    if at_once > 1 and backend_name != "loky":
+        raise ValueError(f"at_once must be 1 with backend {backend_name!r} (its cluster runs the sweeps), got {at_once}")
+    at_once = min(at_once, len(names))
     shown_out = Path(out)
     # absolute: the workers of a cluster write the cells' caches, whatever their working directory
     out = shown_out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     reproduction = Reproduction(out)
     started = time.perf_counter()
-    bars = BarReporter(names) if verbose else None
+    order = run_order(names)
     from threadpoolctl import threadpool_limits
 
-    try:
-        with backend(backend_name, jobs, scheduler) as setting, threadpool_limits(1):
-            for index, name in enumerate(names, start=1):
-                if bars is not None:
-                    bars.start(name, index, len(names))
-                begun = time.perf_counter()
-                try:
-                    with reporting(bars) if bars is not None else nullcontext():
-                        result = _resolve(STUDIES[name].entry)(out, quick, setting["n_jobs"], bars is not None)
-                    outcome = Outcome(name, time.perf_counter() - begun, result)
-                except Exception:  # a failed study is reported; the others still run
-                    outcome = Outcome(name, time.perf_counter() - begun, error=traceback.format_exc())
-                    print(f"[{name}] failed:\n{outcome.error}", file=sys.stderr, flush=True)
-                reproduction.outcomes[name] = outcome
-                if bars is not None:
-                    bars.finish(name, outcome.seconds, outcome.ok)
-    finally:
-        if bars is not None:
-            bars.close()
+    with backend(backend_name, jobs, scheduler) as setting:
+        bars = BarReporter(names) if verbose else None
+        try:
+            if at_once > 1:
+                outcomes = _run_side_by_side(order, out, quick, setting["n_jobs"], at_once, bars)
+            else:
+                outcomes = {}
+                with threadpool_limits(1):
+                    for index, name in enumerate(order, start=1):
+                        if bars is not None:
+                            bars.start(name, index, len(order))
+                        with reporting(bars) if bars is not None else nullcontext():
+                            outcome = _run_here(name, STUDIES[name].entry, out, quick, setting["n_jobs"], bars is not None)
+                        if not outcome.ok:
+                            _say_failed(bars, name, outcome.error)
+                        outcomes[name] = outcome
+                        if bars is not None:
+                            bars.finish(name, outcome.seconds, outcome.ok)
+        finally:
+            if bars is not None:
+                bars.close()
+    reproduction.outcomes = {name: outcomes[name] for name in names}
     reproduction.seconds = time.perf_counter() - started
     run = {
         "mode": "quick" if quick else "full",
         "command": _command(quick, shown_out, only),
         **setting,
+        "at_once": at_once,
         "seconds": reproduction.seconds,
+        "cpu_seconds": sum(o.cpu_seconds or 0.0 for o in reproduction.outcomes.values()),
         "finished": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()}, {default_jobs()} cores, {platform.system()} {platform.release()}",
         "python": platform.python_version(),
@@ -326,9 +485,10 @@ def reproduce(
         "studies": {
             name: {
                 "ok": o.ok,
-                "out": str(Path(o.result.out)) if o.ok else None,
+                "out": str(o.out) if o.ok else None,
                 "seconds": o.seconds,
-                "summary": o.result.summary if o.ok else None,
+                "cpu_seconds": o.cpu_seconds,
+                "summary": o.summary if o.ok else None,
                 "error": o.error,
             }
             for name, o in reproduction.outcomes.items()
@@ -342,6 +502,198 @@ def reproduce(
               f"{shown_out / 'report.html'}",
               file=sys.stderr, flush=True)
     return reproduction
+
+
+def _say_failed(bars: BarReporter | None, name: str, error: str | None) -> None:
+    text = f"[{name}] failed:\n{error}"
+    if bars is None:
+        print(text, file=sys.stderr, flush=True)
+    else:
+        bars.say(name, text)
+
+
+# -- studies side by side ------------------------------------------------------------------------
+def run_order(names: Sequence[str]) -> list[str]:
+    """The order in which the studies ``names`` start: the longest first, those run ``alone`` last.
+
+    The order is fixed (it does not depend on timings), so that the log of a run, study by
+    study in this order (:class:`InOrder`), is the same every time.
+    """
+    ranked = sorted(names, key=lambda n: (STUDIES[n].alone, -STUDIES[n].cost, names.index(n)))
+    return ranked
+
+
+#: in a worker process of :func:`_run_side_by_side`: the queue its studies' progress goes to
+_EVENTS: Any = None
+
+
+def _start_worker(events: Any) -> None:
+    from multiprocessing.util import Finalize
+
+    global _EVENTS
+    _EVENTS = events
+    # before the exiting process waits for its children: its sweeps' idle loky workers among them
+    Finalize(None, _stop_sweep_workers, exitpriority=10)
+
+
+def _stop_sweep_workers() -> None:
+    """Shut down this process's loky workers of the sweeps (and remove their temporary files)."""
+    from joblib.externals.loky import reusable_executor
+
+    executor = getattr(reusable_executor, "_executor", None)
+    if executor is not None:  # idle: the studies are done
+        executor.shutdown(wait=True, kill_workers=True)
+
+
+class _Relay(Reporter):
+    """A worker's reporter: the study's messages, stages and steps go to the parent process."""
+
+    def __init__(self, events: Any, study: str) -> None:
+        self.events = events
+        self.study = study
+
+    def message(self, text: str) -> None:
+        self.events.put((self.study, "message", text))
+
+    def stage(self, name: str, total: int | None) -> None:
+        self.events.put((self.study, "stage", (name, total)))
+
+    def advance(self, n: int = 1) -> None:
+        self.events.put((self.study, "advance", n))
+
+
+class _Lines(io.TextIOBase):
+    """A text stream of a worker whose every line goes to the parent process as a line of ``stream``."""
+
+    def __init__(self, events: Any, study: str, stream: str) -> None:
+        self.events, self.study, self.stream = events, study, stream
+        self.part = ""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        self.part += text
+        while "\n" in self.part:
+            line, _, self.part = self.part.partition("\n")
+            self.events.put((self.study, self.stream, line))
+        return len(text)
+
+    def close(self) -> None:
+        if self.part:
+            self.events.put((self.study, self.stream, self.part))
+            self.part = ""
+        super().close()
+
+
+def _run_in_worker(name: str, entry: str, out: str, quick: bool, n_jobs: int, verbose: bool) -> Outcome:
+    """Study ``name`` in a worker process of :func:`_run_side_by_side`, its lines sent to the parent.
+
+    The returned outcome holds no :class:`~studies._common.Result`: its summary is JSON-ready,
+    its headline rows are read here, where the study's module is imported.
+    """
+    from joblib import parallel_config
+    from threadpoolctl import threadpool_limits
+
+    events = _EVENTS
+    streams = _Lines(events, name, "stdout"), _Lines(events, name, "stderr")
+    try:
+        with parallel_config(backend="loky"), threadpool_limits(1), redirect_stdout(streams[0]), \
+                redirect_stderr(streams[1]), reporting(_Relay(events, name)) if verbose else nullcontext():
+            outcome = _run_here(name, entry, Path(out), quick, n_jobs, verbose)
+    finally:
+        for stream in streams:
+            stream.close()
+        events.put((name, "end", None))
+    outcome.result = None
+    outcome.summary = json_ready(outcome.summary)
+    return outcome
+
+
+def _run_side_by_side(order: list[str], out: Path, quick: bool, n_jobs: int, at_once: int,
+                      bars: BarReporter | None) -> dict[str, Outcome]:
+    """The studies of ``order`` run ``at_once`` at a time, each in a worker process, started in that order.
+
+    Their messages and printed lines come back through a queue and are shown study by study
+    (:class:`InOrder`); a study registered ``alone`` waits for the running ones to finish and
+    runs with none beside it. A worker process that dies fails its study, and the others go on.
+    """
+    import multiprocessing
+    import queue
+    from concurrent.futures import Future, ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    context = multiprocessing.get_context("spawn")
+    events = context.Queue()
+    quiet = InOrder(lambda stream, text: print(text, file=getattr(sys, stream), flush=True))
+    lines: Any = bars.lines if bars is not None else quiet
+
+    def pool() -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(at_once, mp_context=context, initializer=_start_worker, initargs=(events,))
+
+    def handle(study: str, kind: str, payload: Any) -> None:
+        if kind == "end":
+            ended.add(study)
+        elif kind in ("stdout", "stderr"):
+            lines.line(study, payload, kind)
+        elif bars is not None and kind == "message":
+            bars.say(study, payload)
+        elif bars is not None and kind == "stage":
+            bars.stage_of(study, *payload)
+        elif bars is not None and kind == "advance":
+            bars.advance_of(study, payload)
+
+    outcomes: dict[str, Outcome] = {}
+    waiting = list(order)
+    running: dict[Future[Outcome], tuple[str, float]] = {}
+    ended: set[str] = set()
+    executor = pool()
+    try:
+        while waiting or running:
+            while waiting and len(running) < at_once and not (
+                running and (STUDIES[waiting[0]].alone or any(STUDIES[n].alone for n, _ in running.values()))
+            ):
+                name = waiting.pop(0)
+                if bars is not None:
+                    bars.start(name, order.index(name) + 1, len(order))
+                else:
+                    quiet.start(name)
+                future = executor.submit(_run_in_worker, name, STUDIES[name].entry, str(out), quick, n_jobs,
+                                         bars is not None)
+                running[future] = (name, time.perf_counter())
+            try:
+                handle(*events.get(timeout=0.2))
+                while True:
+                    handle(*events.get_nowait())
+            except queue.Empty:
+                pass
+            broken = False
+            for future in [f for f in running if f.done()]:
+                name, begun = running[future]
+                error = future.exception()
+                if error is None and name not in ended:
+                    continue  # its last lines are still on their way
+                del running[future]
+                if error is None:
+                    outcome = future.result()
+                else:
+                    broken = broken or isinstance(error, BrokenProcessPool)
+                    outcome = Outcome(name, time.perf_counter() - begun, error="".join(
+                        traceback.format_exception(error)))
+                if not outcome.ok:
+                    lines.line(name, f"[{name}] failed:\n{outcome.error}")
+                outcomes[name] = outcome
+                if bars is not None:
+                    bars.finish(name, outcome.seconds, outcome.ok)
+                else:
+                    quiet.finish(name)
+            if broken:  # a worker died: its pool is of no more use
+                executor.shutdown(wait=False, cancel_futures=True)
+                executor = pool()
+    finally:
+        executor.shutdown(wait=True, cancel_futures=True)
+        quiet.close()
+    return outcomes
 
 
 def _command(quick: bool, out: Path, only: Sequence[str] | None) -> str:
@@ -418,10 +770,8 @@ def report_markdown(reproduction: Reproduction, run: dict[str, Any]) -> str:
             f"`python -m studies reproduce --only {name}{flag}` |"
         )
     lines.append("")
-    headlines = [
-        (name, row) for name, outcome in reproduction.outcomes.items() if outcome.ok
-        for row in headline_rows(name, outcome.result.summary, getattr(outcome.result, "config", None))
-    ]
+    headlines = [(name, row) for name, outcome in reproduction.outcomes.items() if outcome.ok
+                 for row in outcome.headlines]
     if headlines:
         lines += ["## The thesis's numbers beside ours", "", "| study | quantity | thesis | ours |", "|---|---|---|---|"]
         lines += [f"| [{name}](#{name}) | {q} | {t} | {o} |" for name, (q, t, o) in headlines]
@@ -431,7 +781,7 @@ def report_markdown(reproduction: Reproduction, run: dict[str, Any]) -> str:
         if not outcome.ok:
             lines += [f"## {name}: failed", "", "```", (outcome.error or "").rstrip(), "```", ""]
             continue
-        directory = Path(outcome.result.out)
+        directory = Path(outcome.out or out / name)
         try:
             prefix = directory.relative_to(out).as_posix()
         except ValueError:
@@ -530,6 +880,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scheduler", metavar="ADDRESS",
                      help="dask scheduler to connect to (tcp://host:8786); without it --backend dask starts "
                      "a LocalCluster of --jobs workers")
+    run.add_argument("--at-once", type=int, default=None, metavar="K",
+                     help="studies run at the same time, each in a process of its own (default 2 with "
+                     "the loky backend and --jobs 2 or more, else 1)")
     run.add_argument("--only", nargs="+", metavar="NAME", help="run only these studies")
     run.add_argument("--quiet", action="store_true", help="no progress bars or messages")
     commands.add_parser("list", help="list the registered studies")
@@ -560,7 +913,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         reproduction = reproduce(
             args.out, quick=args.quick, only=args.only, jobs=args.jobs, backend_name=args.backend,
-            scheduler=args.scheduler, verbose=not args.quiet,
+            scheduler=args.scheduler, verbose=not args.quiet, at_once=args.at_once,
         )
     except (ValueError, ImportError) as error:
         print(f"python -m studies: error: {error}", file=sys.stderr)
@@ -573,4 +926,5 @@ if __name__ == "__main__":  # pragma: no cover
 
 
 __all__ = ["STUDIES", "Study", "Reproduction", "Outcome", "reproduce", "backend", "report_markdown",
-           "report_html", "missing_figures", "main", "build_parser", "BarReporter", "default_jobs"]
+           "report_html", "missing_figures", "main", "build_parser", "BarReporter", "InOrder",
+           "cpu_seconds", "default_jobs", "run_order"]

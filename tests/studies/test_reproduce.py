@@ -171,16 +171,37 @@ def test_progress_bars_and_messages_go_to_stderr(tmp_path, tiny_registry, capsys
     assert "all studies done" in err
 
 
-def _run_tiny(out: Path, kill_after: int = 0, jobs: int = 1) -> subprocess.CompletedProcess:
+def _run_tiny(out: Path, kill_after: int = 0, jobs: int = 1, quiet: bool = True) -> subprocess.CompletedProcess:
     code = (
         "import sys; import studies.reproduce as r; from tests.studies import tiny; "
         "r.STUDIES = tiny.REGISTRY; sys.exit(r.main(sys.argv[1:]))"
     )
     env = {**os.environ, "TINY_KILL_AFTER": str(kill_after), "OMP_NUM_THREADS": "1"}
     return subprocess.run(
-        [sys.executable, "-c", code, "reproduce", "--out", str(out), "--jobs", str(jobs), "--quiet"],
+        [sys.executable, "-c", code, "reproduce", "--out", str(out), "--jobs", str(jobs),
+         *(["--quiet"] if quiet else [])],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=600,
     )
+
+
+def test_studies_side_by_side_give_the_same_numbers_and_a_log_study_by_study(tmp_path, tiny_registry):
+    entry.reproduce(tmp_path / "one", jobs=1, verbose=False)
+    side = _run_tiny(tmp_path / "side", jobs=2, quiet=False)  # two at a time, each in its own process
+    assert side.returncode == 0, side.stderr
+    assert summaries(tmp_path / "side") == summaries(tmp_path / "one")
+    index = json.loads((tmp_path / "side" / "studies.json").read_text())
+    assert index["run"]["at_once"] == 2 and list(index["studies"]) == ["heuristic", "time_varying"]
+    assert all(s["cpu_seconds"] > 0 for s in index["studies"].values())
+    # each study's lines in one block, in the order they started (:func:`run_order`)
+    assert entry.run_order(list(tiny_registry)) == ["heuristic", "time_varying"]
+    lines = [line for line in side.stderr.splitlines() if line.startswith(("[", "=="))]
+    studies = [line.partition("]")[0].strip("[") for line in lines if line.startswith("[")]
+    assert studies == sorted(studies, key=["heuristic", "time_varying"].index) and len(set(studies)) == 2
+    assert lines[0] == "== study 1/2: heuristic ==" and "== time_varying: done" in lines[-1]
+    report = (tmp_path / "side" / "report.md").read_text()
+    assert report.index("| [heuristic](#heuristic)") < report.index("| [time_varying](#time_varying)")
+    with pytest.raises(ValueError, match="at_once must be 1 with backend 'dask'"):
+        entry.reproduce(tmp_path, backend_name="dask", at_once=2)
 
 
 def test_a_killed_run_resumes_and_writes_the_same_summaries(tmp_path):
