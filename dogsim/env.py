@@ -67,7 +67,7 @@ from dogsim.flock import (
     initial_flock,
     noise_from_uniforms,
 )
-from dogsim.fused import resolve_engine
+from dogsim.fused import for_parts, resolve_engine
 from dogsim.fused import sheep_step as fused_sheep_step
 from dogsim.render import draw_state
 from dogsim.shepherd import (
@@ -820,20 +820,31 @@ class HerdingSimulation:
         """Steps taken so far by the episodes still running (they all started together)."""
         return self._clock
 
-    def block_draws(self, rows: IntArray) -> tuple[np.ndarray, int]:
+    def block_draws(self, rows: IntArray, fill: bool = True) -> tuple[np.ndarray, int]:
         """The random block of every episode and the position of this step in it.
 
         Draws the next block of the episodes ``rows`` (the running ones) when this step starts
-        one. Returns the blocks, shape (n_episodes, block_steps, n_sheep, 2), and ``k``: this
-        step's draws are ``blocks[e, k]``, the block lasts to ``block_steps - 1``. For a kernel
-        that runs many steps at once (:func:`dogsim.fused.run_heuristic`); it then calls
-        :meth:`advance_clock` with the steps it took.
+        one (``k == 0``), unless ``fill`` is False: the caller then calls :meth:`fill_block` on
+        those rows itself (a kernel that draws each thread's episodes on that thread). Returns the
+        blocks, shape (n_episodes, block_steps, n_sheep, 2), and ``k``: this step's draws are
+        ``blocks[e, k]``, the block lasts to ``block_steps - 1``. For a kernel that runs many steps
+        at once (:func:`dogsim.fused.run_heuristic`); it then calls :meth:`advance_clock` with the
+        steps it took.
         """
         k = self._clock % self._block_steps
-        if k == 0:
-            for e in rows:
-                self._block[e] = self.rngs[e].random((self._block_steps, self.n_sheep, 2))
+        if k == 0 and fill:
+            rows = np.asarray(rows, dtype=np.intp)
+            for_parts(self.fill_block, rows, rows.size * self._block_steps * self.n_sheep)
         return self._block, k
+
+    def fill_block(self, rows: IntArray) -> None:
+        """Draw the next block of the episodes ``rows``, each from its own generator, in place.
+
+        Each episode's numbers depend on its generator alone (not on the rows drawn with it,
+        nor on the thread that draws them).
+        """
+        for e in rows:
+            self.rngs[e].random(out=self._block[e])
 
     def advance_clock(self, steps: int) -> None:
         """Count ``steps`` steps taken outside :meth:`step` (after :meth:`block_draws`)."""

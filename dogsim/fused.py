@@ -23,8 +23,8 @@ sheep's repulsion summed over its neighbours in increasing index as
 :func:`forcefit.neighbours.squared_threshold`), so that its trajectories equal the reference's,
 bit for bit on the machines we measured; the tests require agreement within 1e-12. The neighbours
 within r_a are found with a cell list per episode (cells of side r_a; the sheep sorted by cell, by
-counting while the grid over the flock has few cells for its sheep, else by a heapsort of the
-cells' keys, so that a step costs O(N log N) at worst); only the sheep that move in a step (the
+counting while the grid over the flock has few cells for its sheep, else by a radix sort of the
+cells' keys, so that sorting costs O(N)); only the sheep that move in a step (the
 dog within r_s, or a grazing draw) have their forces computed, the others stand as in the
 reference.
 
@@ -59,8 +59,12 @@ ENGINES: tuple[str, ...] = ("auto", "fused", "reference")
 #: a vector no longer than this has no direction (:func:`forcefit.neighbours.unit_vectors`)
 _ZERO = 1e-12
 #: the sheep are sorted into cells by counting while the grid over the flock has fewer than
-#: this many cells per sheep (plus 256), else by a heapsort of the cells' keys
-_CELLS_PER_SHEEP = 4
+#: this many cells per sheep (plus 256, and at least 2**_RADIX_BITS), else by a radix sort of the
+#: cells' keys
+_CELLS_PER_SHEEP = 8
+#: the sheep are sorted by cell in digits of this many bits when the grid has too many cells for
+#: a counting sort (a flock with far stragglers)
+_RADIX_BITS = 11
 #: a sheep's neighbours are sorted by insertion up to this many, else by heapsort
 _INSERTION_MAX = 24
 #: beyond this many cells along an axis the episode falls back to the all-pairs loop
@@ -247,29 +251,48 @@ def set_threads(n: int | None) -> None:
         _pool = None
 
 
-def _launch(sheep, headings, dogs, dog_headings, steps, success, done, draws, first, n_block, prm, dog_prm, goal,
-            max_steps, heuristic):  # type: ignore[no-untyped-def]
-    """Run :func:`_advance` on the episodes, dealt out to :func:`get_threads` threads.
+def for_parts(function: Any, rows: np.ndarray, work: int) -> None:
+    """Call ``function(part)`` on parts of ``rows`` dealt out to :func:`get_threads` threads.
 
-    Returns ``took``, shape (n_episodes, n_block): 1 where an episode took that step.
+    Part t holds ``rows[t::threads]`` (episode b to thread b % threads, as the kernels deal
+    them); the calling thread runs part 0. For functions that release the GIL: the compiled
+    kernels, numpy's random draws. With one thread, or ``work`` (sheep-steps) below
+    ``_MIN_THREADED_WORK``, ``function(rows)`` runs on the calling thread alone.
     """
     global _pool
-    n_episodes = sheep.shape[0]
-    took = np.zeros((n_episodes, n_block), dtype=np.intp)
-    threads = min(get_threads(), n_episodes)
-    args = (sheep, headings, dogs, dog_headings, steps, success, done, draws, int(first), int(n_block), prm, dog_prm, goal,
-            int(max_steps), bool(heuristic))
-    if threads <= 1 or n_episodes * sheep.shape[1] * n_block < _MIN_THREADED_WORK:
-        _advance(*args, np.arange(n_episodes), took)
-        return took
+    rows = np.asarray(rows, dtype=np.intp)
+    threads = min(get_threads(), rows.size)
+    if threads <= 1 or work < _MIN_THREADED_WORK:
+        function(rows)
+        return
     if _pool is None:
         _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="dogsim-fused")
-    running = np.flatnonzero(~done)
-    parts = [np.ascontiguousarray(running[t::threads]) for t in range(threads)]
-    futures = [_pool.submit(_advance, *args, part, took) for part in parts[1:] if part.size]
-    _advance(*args, parts[0], took)
+    parts = [np.ascontiguousarray(rows[t::threads]) for t in range(threads)]
+    futures = [_pool.submit(function, part) for part in parts[1:] if part.size]
+    function(parts[0])
     for future in futures:
         future.result()
+
+
+def _launch(sheep, headings, dogs, dog_headings, steps, success, done, draws, first, n_block, prm, dog_prm, goal,
+            max_steps, heuristic, before=None):  # type: ignore[no-untyped-def]
+    """Run :func:`_advance` on the running episodes, dealt out by :func:`for_parts`.
+
+    ``before(part)``, when given, runs on each thread before its part's steps (the random
+    draws of those episodes). Returns ``took``, shape (n_episodes, n_block): 1 where an episode
+    took that step.
+    """
+    n_episodes = sheep.shape[0]
+    took = np.zeros((n_episodes, n_block), dtype=np.intp)
+    args = (sheep, headings, dogs, dog_headings, steps, success, done, draws, int(first), int(n_block), prm, dog_prm, goal,
+            int(max_steps), bool(heuristic))
+
+    def advance(part: np.ndarray) -> None:
+        if before is not None:
+            before(part)
+        _advance(*args, part, took)
+
+    for_parts(advance, np.flatnonzero(~done), n_episodes * sheep.shape[1] * n_block)
     return took
 
 
@@ -320,7 +343,7 @@ def run_heuristic(simulation: Any, dog: Any, progress: Any = None) -> Any:
     state = simulation.state
     t = simulation.clock
     while not state.done.all():
-        draws, first = simulation.block_draws(np.flatnonzero(~state.done))
+        draws, first = simulation.block_draws(np.flatnonzero(~state.done), fill=False)
         n_block = draws.shape[1] - first
         sheep = state.sheep.copy()
         headings = state.headings.copy()
@@ -330,7 +353,8 @@ def run_heuristic(simulation: Any, dog: Any, progress: Any = None) -> Any:
         success = state.success.copy()
         done = state.done.copy()
         took = _launch(sheep, headings, dogs, dog_headings, steps, success, done, draws, first, n_block, prm,
-                       dog_prm, goal, int(config.max_steps), True)
+                       dog_prm, goal, int(config.max_steps), True,
+                       before=simulation.fill_block if first == 0 else None)
         running = took.sum(axis=0)
         taken = max(1, int(np.count_nonzero(running))) if done.all() else n_block
         simulation.advance_clock(taken)
@@ -417,6 +441,34 @@ if HAVE_NUMBA:
             sy += nb_uy[perm[a]]
         return sx, sy
 
+    @_inline
+    def _radix_sort(key, idx, spare, count, n, n_cells):  # pragma: no cover - compiled
+        """``idx``: the sheep 0..n-1 in increasing ``key`` (ties in increasing index), O(N).
+
+        A least-significant-digit radix sort of the cell keys (each below ``n_cells``), in
+        digits of ``_RADIX_BITS`` bits counted in ``count``: stable, so the order is the
+        counting sort's. ``spare`` is scratch of n entries, ``count`` of ``2**_RADIX_BITS + 1``.
+        """
+        for i in range(n):
+            idx[i] = i
+        mask = (1 << _RADIX_BITS) - 1
+        shift = 0
+        while shift == 0 or (n_cells - 1) >> shift > 0:
+            for c in range(mask + 2):
+                count[c] = 0
+            for t in range(n):
+                count[((key[idx[t]] >> shift) & mask) + 1] += 1
+            for c in range(mask + 1):
+                count[c + 1] += count[c]
+            for t in range(n):
+                i = idx[t]
+                d = (key[i] >> shift) & mask
+                spare[count[d]] = i
+                count[d] += 1
+            for t in range(n):
+                idx[t] = spare[t]
+            shift += _RADIX_BITS
+
     @_jit
     def _sort_by_cell(pos, cell, key, idx, sorted_key, xs, ys, cell_start):  # pragma: no cover - compiled
         """Sort one episode's sheep by their cell of side ``cell``; returns (ok, ny).
@@ -425,7 +477,7 @@ if HAVE_NUMBA:
         key ``cx * ny + cy``, so the three cells (cx, cy - 1 .. cy + 1) of a column are the
         consecutive keys. ``idx[s]`` is the s-th sheep in key order, ``sorted_key``, ``xs`` and
         ``ys`` its key and coordinates: a counting sort while the grid has few cells for its
-        sheep, else a heapsort (a flock with far stragglers), O(N log N) at worst. ``ok`` is False
+        sheep, else a radix sort (a flock with far stragglers), O(N) either way. ``ok`` is False
         when the flock spans more than ``_MAX_CELLS_PER_AXIS`` cells (every pair is then tested).
         """
         n = pos.shape[0]
@@ -460,10 +512,7 @@ if HAVE_NUMBA:
                 cell_start[key[i]] = t + 1
                 idx[t] = i
         else:
-            for i in range(n):
-                idx[i] = i
-                sorted_key[i] = key[i]
-            _heapsort(sorted_key, idx, n)
+            _radix_sort(key, idx, sorted_key, cell_start, n, n_cells)
         for t in range(n):
             i = idx[t]
             sorted_key[t] = key[i]
@@ -478,7 +527,7 @@ if HAVE_NUMBA:
         sorted_key = np.empty(n, dtype=np.int64)
         xs = np.empty(n)
         ys = np.empty(n)
-        cell_start = np.empty(_CELLS_PER_SHEEP * n + 257, dtype=np.intp)
+        cell_start = np.empty(max(_CELLS_PER_SHEEP * n + 257, (1 << _RADIX_BITS) + 2), dtype=np.intp)
         threatened = np.empty(n, dtype=np.bool_)
         nb_j = np.empty(n, dtype=np.intp)
         nb_ux = np.empty(n)
@@ -772,6 +821,7 @@ __all__ = [
     "dog_parameters",
     "get_threads",
     "set_threads",
+    "for_parts",
     "fused_applies",
     "heuristic_applies",
     "resolve_engine",
