@@ -67,6 +67,9 @@ _CELLS_PER_SHEEP = 8
 _RADIX_BITS = 11
 #: a sheep's neighbours are sorted by insertion up to this many, else by heapsort
 _INSERTION_MAX = 24
+#: how a step found the sheep's neighbours (:func:`_sort_by_cell`): every pair tested, cells
+#: sorted by counting (cell_start then holds where each cell ends), cells sorted by radix
+_ALL_PAIRS, _COUNTED, _RADIX = 0, 1, 2
 #: beyond this many cells along an axis the episode falls back to the all-pairs loop
 _MAX_CELLS_PER_AXIS = 1_000_000
 #: cells are this much larger than r_a, so that rounding never splits a pair over two cells
@@ -471,14 +474,16 @@ if HAVE_NUMBA:
 
     @_jit
     def _sort_by_cell(pos, cell, key, idx, sorted_key, xs, ys, cell_start):  # pragma: no cover - compiled
-        """Sort one episode's sheep by their cell of side ``cell``; returns (ok, ny).
+        """Sort one episode's sheep by their cell of side ``cell``; returns (mode, ny).
 
         Cell (cx, cy) of a grid over the flock's bounding box (with a margin of one cell) has the
         key ``cx * ny + cy``, so the three cells (cx, cy - 1 .. cy + 1) of a column are the
         consecutive keys. ``idx[s]`` is the s-th sheep in key order, ``sorted_key``, ``xs`` and
         ``ys`` its key and coordinates: a counting sort while the grid has few cells for its
-        sheep, else a radix sort (a flock with far stragglers), O(N) either way. ``ok`` is False
-        when the flock spans more than ``_MAX_CELLS_PER_AXIS`` cells (every pair is then tested).
+        sheep (``mode`` ``_COUNTED``; ``cell_start[c]`` is then where cell c + 1 starts), else a
+        radix sort (``_RADIX``, a flock with far stragglers), O(N) either way. ``mode`` is
+        ``_ALL_PAIRS`` when the flock spans more than ``_MAX_CELLS_PER_AXIS`` cells (every pair is
+        then tested).
         """
         n = pos.shape[0]
         lo_x = np.inf
@@ -493,14 +498,15 @@ if HAVE_NUMBA:
         span_x = (hi_x - lo_x) / cell
         span_y = (hi_y - lo_y) / cell
         if not (span_x <= _MAX_CELLS_PER_AXIS and span_y <= _MAX_CELLS_PER_AXIS):
-            return False, np.int64(0)
+            return _ALL_PAIRS, np.int64(0)
         ny = np.int64(span_y) + 3
         n_cells = (np.int64(span_x) + 3) * ny
         for i in range(n):
             cx = np.int64((pos[i, 0] - lo_x) / cell) + 1
             cy = np.int64((pos[i, 1] - lo_y) / cell) + 1
             key[i] = cx * ny + cy
-        if n_cells < cell_start.shape[0]:
+        mode = _COUNTED if n_cells < cell_start.shape[0] else _RADIX
+        if mode == _COUNTED:
             for c in range(n_cells + 1):
                 cell_start[c] = 0
             for i in range(n):
@@ -518,10 +524,10 @@ if HAVE_NUMBA:
             sorted_key[t] = key[i]
             xs[t] = pos[i, 0]
             ys[t] = pos[i, 1]
-        return True, ny
+        return mode, ny
 
     @_jit
-    def _scratch(n):  # pragma: no cover - compiled
+    def _scratch(n, n_dogs):  # pragma: no cover - compiled
         key = np.empty(n, dtype=np.int64)
         idx = np.empty(n, dtype=np.intp)
         sorted_key = np.empty(n, dtype=np.int64)
@@ -529,12 +535,13 @@ if HAVE_NUMBA:
         ys = np.empty(n)
         cell_start = np.empty(max(_CELLS_PER_SHEEP * n + 257, (1 << _RADIX_BITS) + 2), dtype=np.intp)
         threatened = np.empty(n, dtype=np.bool_)
+        dog_d = np.empty((n, max(n_dogs, 1)))
         nb_j = np.empty(n, dtype=np.intp)
         nb_ux = np.empty(n)
         nb_uy = np.empty(n)
         perm = np.empty(n, dtype=np.intp)
         bounds = np.zeros(6, dtype=np.intp)
-        return key, idx, sorted_key, xs, ys, cell_start, threatened, nb_j, nb_ux, nb_uy, perm, bounds
+        return key, idx, sorted_key, xs, ys, cell_start, threatened, dog_d, nb_j, nb_ux, nb_uy, perm, bounds
 
     @_inline
     def _centre(pos):  # pragma: no cover - compiled
@@ -549,7 +556,7 @@ if HAVE_NUMBA:
 
     @_inline
     def _sheep_step(pos, head, cx, cy, dogs, u, prm, out_pos, out_head, key, idx, sorted_key, xs, ys,
-                    cell_start, threatened, nb_j, nb_ux, nb_uy, perm, bounds):  # pragma: no cover - compiled
+                    cell_start, threatened, dog_d, nb_j, nb_ux, nb_uy, perm, bounds):  # pragma: no cover - compiled
         """One episode's sheep step (``StrombomFlock._step``): reads pos/head, writes out_pos/out_head.
 
         (cx, cy) is the centre of mass of ``pos``, ``dogs`` the dogs' positions, shape (n_dogs, 2)
@@ -582,7 +589,9 @@ if HAVE_NUMBA:
             for j in range(n_dogs):
                 ox = pos[i, 0] - dogs[j, 0]
                 oy = pos[i, 1] - dogs[j, 1]
-                if np.sqrt(ox * ox + oy * oy) < r_s:
+                d = np.sqrt(ox * ox + oy * oy)
+                dog_d[i, j] = d  # read again below if the sheep moves
+                if d < r_s:
                     near = True
             threatened[i] = near
             out_pos[i, 0] = pos[i, 0]
@@ -594,11 +603,11 @@ if HAVE_NUMBA:
                 out_head[i, 0] = head[i, 0]
                 out_head[i, 1] = head[i, 1]
             return
-        ok = False
+        mode = _ALL_PAIRS
         ny = np.int64(0)
         if n >= 2:
-            ok, ny = _sort_by_cell(pos, prm[_CELL], key, idx, sorted_key, xs, ys, cell_start)
-        if not ok:
+            mode, ny = _sort_by_cell(pos, prm[_CELL], key, idx, sorted_key, xs, ys, cell_start)
+        if mode == _ALL_PAIRS:
             for i in range(n):
                 idx[i] = i
         for a in range(6):
@@ -614,33 +623,42 @@ if HAVE_NUMBA:
             y = pos[i, 1]
             # R_a: the neighbours closer than r_a, summed in increasing index
             m = 0
-            if n >= 2 and ok:
+            if n >= 2 and mode != _ALL_PAIRS:
                 own = sorted_key[t]
+                # the candidates (the sheep of the 3 x 3 cells round the own one) closer than r_a,
+                # gathered without a branch: their positions in the sorted order first ...
                 for column in range(3):
-                    low = own + (column - 1) * ny - 1
-                    start = bounds[2 * column]
-                    while start < n and sorted_key[start] < low:
-                        start += 1
-                    stop = max(start, bounds[2 * column + 1])
-                    while stop < n and sorted_key[stop] < low + 3:
-                        stop += 1
-                    bounds[2 * column] = start
-                    bounds[2 * column + 1] = stop
+                    low = own + (column - 1) * ny - 1  # the column's three keys low .. low + 2
+                    if mode == _COUNTED:  # cell_start[c]: where cell c + 1 starts
+                        start = cell_start[low - 1] if low > 0 else 0
+                        stop = cell_start[low + 2]
+                    else:  # pointers that only move forward
+                        start = bounds[2 * column]
+                        while start < n and sorted_key[start] < low:
+                            start += 1
+                        stop = max(start, bounds[2 * column + 1])
+                        while stop < n and sorted_key[stop] < low + 3:
+                            stop += 1
+                        bounds[2 * column] = start
+                        bounds[2 * column + 1] = stop
                     for q in range(start, stop):
                         dx = x - xs[q]
                         dy = y - ys[q]
-                        d2 = dx * dx + dy * dy
-                        j = idx[q]
-                        if d2 < r2 and j != i:
-                            dd = np.sqrt(d2)
-                            nb_j[m] = j
-                            if dd > 1e-12:
-                                nb_ux[m] = dx / dd
-                                nb_uy[m] = dy / dd
-                            else:
-                                nb_ux[m] = 0.0
-                                nb_uy[m] = 0.0
-                            m += 1
+                        nb_j[m] = q
+                        m += np.intp((dx * dx + dy * dy < r2) & (idx[q] != i))
+                # ... then their unit vectors
+                for a in range(m):
+                    q = nb_j[a]
+                    dx = x - xs[q]
+                    dy = y - ys[q]
+                    dd = np.sqrt(dx * dx + dy * dy)
+                    nb_j[a] = idx[q]
+                    if dd > 1e-12:
+                        nb_ux[a] = dx / dd
+                        nb_uy[a] = dy / dd
+                    else:
+                        nb_ux[a] = 0.0
+                        nb_uy[a] = 0.0
             elif n >= 2:
                 for j in range(n):
                     dx = x - pos[j, 0]
@@ -691,7 +709,7 @@ if HAVE_NUMBA:
                 for j in range(n_dogs):
                     ox = x - dogs[j, 0]
                     oy = y - dogs[j, 1]
-                    d = np.sqrt(ox * ox + oy * oy)
+                    d = dog_d[i, j]
                     gate = 1.0 if d < r_s else 0.0
                     if d > 1e-12:
                         ux = ox / d
@@ -776,8 +794,8 @@ if HAVE_NUMBA:
         goal_x = goal[0]
         goal_y = goal[1]
         radius = goal[2]
-        scratch = _scratch(n)
-        key, idx, sorted_key, xs, ys, cell_start, threatened, nb_j, nb_ux, nb_uy, perm, bounds = scratch
+        scratch = _scratch(n, dogs.shape[1])
+        key, idx, sorted_key, xs, ys, cell_start, threatened, dog_d, nb_j, nb_ux, nb_uy, perm, bounds = scratch
         other = np.empty((n, 2))
         for r in range(rows.shape[0]):
             b = rows[r]
@@ -798,7 +816,8 @@ if HAVE_NUMBA:
                         dogs[b, j, 0] = dogs[b, j, 0] + mx
                         dogs[b, j, 1] = dogs[b, j, 1] + my
                 _sheep_step(pos, head, cx, cy, dogs[b], draws[b, first + k], prm, buffer, head,
-                            key, idx, sorted_key, xs, ys, cell_start, threatened, nb_j, nb_ux, nb_uy, perm, bounds)
+                            key, idx, sorted_key, xs, ys, cell_start, threatened, dog_d, nb_j, nb_ux, nb_uy, perm,
+                            bounds)
                 pos, buffer = buffer, pos
                 swapped = not swapped
                 took[b, k] = 1

@@ -78,12 +78,14 @@ def test_the_simulation_steps_equal_the_reference_under_any_displacements(n_dogs
 
 
 def test_the_threads_do_not_change_the_numbers():
+    # enough work per block that the steps and the random draws are dealt out to the threads
+    assert 16 * 64 * 30 >= fused._MIN_THREADED_WORK
     before = fused.get_threads()
     try:
         fused.set_threads(1)
-        one = run(HeuristicDog(), 30, 8, seed=5, max_steps=80, engine="fused")
+        one = run(HeuristicDog(), 30, 16, seed=5, max_steps=80, engine="fused")
         fused.set_threads(2)
-        two = run(HeuristicDog(), 30, 8, seed=5, max_steps=80, engine="fused")
+        two = run(HeuristicDog(), 30, 16, seed=5, max_steps=80, engine="fused")
     finally:
         fused.set_threads(before)
     np.testing.assert_array_equal(one.final_state.sheep, two.final_state.sheep)
