@@ -414,37 +414,6 @@ if HAVE_NUMBA:
             _sift(keys, values, 0, stop)
 
     @_inline
-    def _sum_sorted(nb_j, nb_ux, nb_uy, m, perm):  # pragma: no cover - compiled
-        """Sum the m neighbours' unit vectors in increasing neighbour index (as the reference)."""
-        sx = 0.0
-        sy = 0.0
-        if m <= _INSERTION_MAX:
-            for a in range(1, m):
-                j = nb_j[a]
-                ux = nb_ux[a]
-                uy = nb_uy[a]
-                b = a - 1
-                while b >= 0 and nb_j[b] > j:
-                    nb_j[b + 1] = nb_j[b]
-                    nb_ux[b + 1] = nb_ux[b]
-                    nb_uy[b + 1] = nb_uy[b]
-                    b -= 1
-                nb_j[b + 1] = j
-                nb_ux[b + 1] = ux
-                nb_uy[b + 1] = uy
-            for a in range(m):
-                sx += nb_ux[a]
-                sy += nb_uy[a]
-            return sx, sy
-        for a in range(m):
-            perm[a] = a
-        _heapsort(nb_j, perm, m)
-        for a in range(m):
-            sx += nb_ux[perm[a]]
-            sy += nb_uy[perm[a]]
-        return sx, sy
-
-    @_inline
     def _radix_sort(key, idx, spare, count, n, n_cells):  # pragma: no cover - compiled
         """``idx``: the sheep 0..n-1 in increasing ``key`` (ties in increasing index), O(N).
 
@@ -677,7 +646,34 @@ if HAVE_NUMBA:
             rx = 0.0
             ry = 0.0
             if m > 0:
-                sx, sy = _sum_sorted(nb_j, nb_ux, nb_uy, m, perm)
+                # the unit vectors summed in increasing neighbour index, as the reference sums them
+                # (written out here: an inlined call on arrays costs reference counts per sheep)
+                sx = 0.0
+                sy = 0.0
+                if m <= _INSERTION_MAX:
+                    for a in range(1, m):
+                        j = nb_j[a]
+                        ux = nb_ux[a]
+                        uy = nb_uy[a]
+                        b = a - 1
+                        while b >= 0 and nb_j[b] > j:
+                            nb_j[b + 1] = nb_j[b]
+                            nb_ux[b + 1] = nb_ux[b]
+                            nb_uy[b + 1] = nb_uy[b]
+                            b -= 1
+                        nb_j[b + 1] = j
+                        nb_ux[b + 1] = ux
+                        nb_uy[b + 1] = uy
+                    for a in range(m):
+                        sx += nb_ux[a]
+                        sy += nb_uy[a]
+                else:
+                    for a in range(m):
+                        perm[a] = a
+                    _heapsort(nb_j, perm, m)
+                    for a in range(m):
+                        sx += nb_ux[perm[a]]
+                        sy += nb_uy[perm[a]]
                 rx, ry = _unit(sx, sy)
             ix, iy = _unit(head[i, 0], head[i, 1])
             angle = two_pi * u[i, 0]
