@@ -523,7 +523,7 @@ if HAVE_NUMBA:
             sy += pos[i, 1]
         return sx / n, sy / n
 
-    @_inline
+    @_jit
     def _sheep_step(pos, head, cx, cy, dogs, u, prm, out_pos, out_head, key, idx, sorted_key, xs, ys,
                     cell_start, threatened, dog_d, nb_j, nb_ux, nb_uy, perm, bounds):  # pragma: no cover - compiled
         """One episode's sheep step (``StrombomFlock._step``): reads pos/head, writes out_pos/out_head.
