@@ -576,9 +576,11 @@ if HAVE_NUMBA:
         ny = np.int64(0)
         if n >= 2:
             mode, ny = _sort_by_cell(pos, prm[_CELL], key, idx, sorted_key, xs, ys, cell_start)
-        if mode == _ALL_PAIRS:
+        if mode == _ALL_PAIRS:  # the sheep in index order, as the cells' scan reads them
             for i in range(n):
                 idx[i] = i
+                xs[i] = pos[i, 0]
+                ys[i] = pos[i, 1]
         for a in range(6):
             bounds[a] = 0
         for t in range(n):
@@ -592,29 +594,36 @@ if HAVE_NUMBA:
             y = pos[i, 1]
             # R_a: the neighbours closer than r_a, summed in increasing index
             m = 0
-            if n >= 2 and mode != _ALL_PAIRS:
-                own = sorted_key[t]
-                # the candidates (the sheep of the 3 x 3 cells round the own one) closer than r_a,
-                # gathered without a branch: their positions in the sorted order first ...
-                for column in range(3):
-                    low = own + (column - 1) * ny - 1  # the column's three keys low .. low + 2
-                    if mode == _COUNTED:  # cell_start[c]: where cell c + 1 starts
-                        start = cell_start[low - 1] if low > 0 else 0
-                        stop = cell_start[low + 2]
-                    else:  # pointers that only move forward
-                        start = bounds[2 * column]
-                        while start < n and sorted_key[start] < low:
-                            start += 1
-                        stop = max(start, bounds[2 * column + 1])
-                        while stop < n and sorted_key[stop] < low + 3:
-                            stop += 1
-                        bounds[2 * column] = start
-                        bounds[2 * column + 1] = stop
-                    for q in range(start, stop):
+            if n >= 2:
+                # the candidates closer than r_a, gathered without a branch: their positions in the
+                # sorted order first (in cells: the sheep of the 3 x 3 cells round the own one) ...
+                if mode == _ALL_PAIRS:
+                    for q in range(n):
                         dx = x - xs[q]
                         dy = y - ys[q]
                         nb_j[m] = q
-                        m += np.intp((dx * dx + dy * dy < r2) & (idx[q] != i))
+                        m += np.intp((dx * dx + dy * dy < r2) & (q != t))
+                else:
+                    own = sorted_key[t]
+                    for column in range(3):
+                        low = own + (column - 1) * ny - 1  # the column's three keys low .. low + 2
+                        if mode == _COUNTED:  # cell_start[c]: where cell c + 1 starts
+                            start = cell_start[low - 1] if low > 0 else 0
+                            stop = cell_start[low + 2]
+                        else:  # pointers that only move forward
+                            start = bounds[2 * column]
+                            while start < n and sorted_key[start] < low:
+                                start += 1
+                            stop = max(start, bounds[2 * column + 1])
+                            while stop < n and sorted_key[stop] < low + 3:
+                                stop += 1
+                            bounds[2 * column] = start
+                            bounds[2 * column + 1] = stop
+                        for q in range(start, stop):
+                            dx = x - xs[q]
+                            dy = y - ys[q]
+                            nb_j[m] = q
+                            m += np.intp((dx * dx + dy * dy < r2) & (idx[q] != i))
                 # ... then their unit vectors
                 for a in range(m):
                     q = nb_j[a]
@@ -628,21 +637,6 @@ if HAVE_NUMBA:
                     else:
                         nb_ux[a] = 0.0
                         nb_uy[a] = 0.0
-            elif n >= 2:
-                for j in range(n):
-                    dx = x - pos[j, 0]
-                    dy = y - pos[j, 1]
-                    d2 = dx * dx + dy * dy
-                    if d2 < r2 and j != i:
-                        dd = np.sqrt(d2)
-                        nb_j[m] = j
-                        if dd > 1e-12:
-                            nb_ux[m] = dx / dd
-                            nb_uy[m] = dy / dd
-                        else:
-                            nb_ux[m] = 0.0
-                            nb_uy[m] = 0.0
-                        m += 1
             rx = 0.0
             ry = 0.0
             if m > 0:

@@ -26,10 +26,11 @@ _WALLS = {"fence": 160.0, "obstacles": ((100.0, 100.0, 8.0), (140.0, 90.0, 5.0))
 @pytest.mark.parametrize(("n_sheep", "n_dogs"), [(1, 1), (2, 1), (30, 1), (30, 3)])
 def test_sheep_step_equals_the_reference_on_the_same_draws(n_sheep, n_dogs, walls):
     rng = np.random.default_rng(n_sheep)
-    # a spread flock, a packed flock (many pairs within r_a) and a far straggler
+    # a spread flock, a packed flock (many pairs within r_a) and far stragglers
     positions = rng.uniform(75.0, 150.0, (5, n_sheep, 2))
     positions[1] = 100.0 + rng.uniform(0.0, 3.0, (n_sheep, 2))
-    positions[2, 0] = (5000.0, -3000.0)
+    positions[2, 0] = (5000.0, -3000.0)  # the cells radix-sorted
+    positions[4, 0] = (3.0e6, 0.0)  # more cells than the grid takes: every pair tested
     angle = rng.uniform(0.0, 2.0 * np.pi, (5, n_sheep))
     headings = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
     dog = np.array([[90.0, 90.0], [101.0, 101.0], [300.0, 300.0], [120.0, 80.0], [0.0, 0.0]])
