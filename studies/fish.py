@@ -644,7 +644,10 @@ def _horizon_summary(errors: pd.DataFrame, turns: pd.DataFrame) -> dict[str, Any
     ``turn_accuracy`` (model -> accuracy and interval)."""
     at: dict[str, dict[str, Any]] = {}
     for row in errors.to_dict("records"):
-        entry = {k: row[k] for k in ("error", "low", "high", "seconds", "n", "clusters")}
+        # the horizon in frames over the frame rate as "horizon_s": a key named "seconds" is a
+        # run's timing for write_summary, which would move it out of summary.json
+        entry = {k: row[k] for k in ("error", "low", "high", "n", "clusters")}
+        entry["horizon_s"] = row["seconds"]
         if "improvement" in row:
             entry.update({k: row[k] for k in ("improvement", "improvement_low", "improvement_high")})
         at.setdefault(row["model"], {})[f"{row['horizon']:g}"] = entry
@@ -826,7 +829,7 @@ def analyse(config: FishConfig, path: Path, progress: Progress, label: str = "")
                 "held-out block by the fold's model (neighbours from the data); mean circular "
                 "error |wrap(predicted - observed heading change)| in radians at each horizon "
                 "(s), 95 % cluster-bootstrap interval (1 s clusters); improvement = inertia's "
-                "error - the model's, paired"
+                "error - the model's, paired; horizon_s the horizon in whole frames (s)"
             ),
             "turn_accuracy": (
                 "share of rollouts whose predicted heading change over turn_horizon s has the "

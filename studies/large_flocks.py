@@ -139,7 +139,7 @@ class LargeFlocksConfig(StudyConfig):
         help="numbers of cooperative dogs tried for the dogs needed",
     )
     vision_radii: tuple[float, ...] = setting(
-        (10.0, 20.0, 40.0, 80.0), option="--radii", metavar="R", check=positive_numbers, parse=float,
+        (10.0, 20.0, 40.0, 80.0), option="--radii", metavar="R", check=positive_numbers,
         help="vision radii of the limited-vision dog (unlimited vision is added)",
     )
     vision_sizes: tuple[int, ...] = setting(

@@ -187,6 +187,8 @@ def test_any_idtracker_file_runs_from_the_command_line(tmp_path):
     assert set(summary["heading_error_at"]["typed"]) == {"0.2", "1"}
     assert summary["turn_accuracy"]["inertia"]["accuracy"] == 0.5  # inertia never turns
     assert summary["heading_error_at"]["inertia"]["1"]["improvement"] == 0.0
+    # each horizon in whole frames, kept in summary.json (not taken for a run's timing)
+    assert 0.9 <= summary["heading_error_at"]["typed"]["1"]["horizon_s"] <= 1.1
     assert set(summary["kernels"]["zones"]) == {"neighbours", "alignment"}
     for name in ("horizon", "turns", "kernels"):
         assert (out / f"{name}.png").stat().st_size > 0

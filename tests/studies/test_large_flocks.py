@@ -51,3 +51,14 @@ def test_dogs_needed_is_the_smallest_count_at_90_percent():
 def test_bad_settings_are_refused_by_name():
     with pytest.raises(ValueError, match="start_density must be a positive finite number, got 0"):
         LargeFlocksConfig(start_density=0.0).validate()
+
+
+def test_the_vision_radii_take_several_values_on_the_command_line():
+    import argparse
+
+    from studies._common.cli import add_arguments, from_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, LargeFlocksConfig)
+    config = from_arguments(LargeFlocksConfig, parser.parse_args(["--radii", "10", "20"]))
+    assert config.vision_radii == (10.0, 20.0)
