@@ -65,7 +65,7 @@ _CELLS_PER_SHEEP = 8
 #: the sheep are sorted by cell in digits of this many bits when the grid has too many cells for
 #: a counting sort (a flock with far stragglers)
 _RADIX_BITS = 11
-#: a sheep's neighbours are sorted by insertion up to this many, else by heapsort
+#: a sheep's neighbours are sorted by insertion up to this many, else by numba's quicksort
 _INSERTION_MAX = 24
 #: how a step found the sheep's neighbours (:func:`_sort_by_cell`): every pair tested, cells
 #: sorted by counting (cell_start then holds where each cell ends), cells sorted by radix
@@ -389,30 +389,6 @@ if HAVE_NUMBA:
             return x / norm, y / norm
         return 0.0, 0.0
 
-    @_jit
-    def _sift(keys, values, start, stop):  # pragma: no cover - compiled
-        root = start
-        while 2 * root + 1 < stop:
-            child = 2 * root + 1
-            if child + 1 < stop and keys[child] < keys[child + 1]:
-                child += 1
-            if keys[root] < keys[child]:
-                keys[root], keys[child] = keys[child], keys[root]
-                values[root], values[child] = values[child], values[root]
-                root = child
-            else:
-                return
-
-    @_jit
-    def _heapsort(keys, values, n):  # pragma: no cover - compiled
-        """Sort ``keys[:n]`` in place, carrying ``values`` along (O(n log n), no allocation)."""
-        for start in range(n // 2 - 1, -1, -1):
-            _sift(keys, values, start, n)
-        for stop in range(n - 1, 0, -1):
-            keys[0], keys[stop] = keys[stop], keys[0]
-            values[0], values[stop] = values[stop], values[0]
-            _sift(keys, values, 0, stop)
-
     @_inline
     def _radix_sort(key, idx, spare, count, n, n_cells):  # pragma: no cover - compiled
         """``idx``: the sheep 0..n-1 in increasing ``key`` (ties in increasing index), O(N).
@@ -630,7 +606,7 @@ if HAVE_NUMBA:
                     dx = x - xs[q]
                     dy = y - ys[q]
                     dd = np.sqrt(dx * dx + dy * dy)
-                    nb_j[a] = idx[q]
+                    perm[a] = (idx[q] << 32) | a  # sorted below by the neighbour's index
                     if dd > 1e-12:
                         nb_ux[a] = dx / dd
                         nb_uy[a] = dy / dd
@@ -644,30 +620,21 @@ if HAVE_NUMBA:
                 # (written out here: an inlined call on arrays costs reference counts per sheep)
                 sx = 0.0
                 sy = 0.0
+                # (the neighbour's index and its place in nb_ux, nb_uy packed into one integer)
                 if m <= _INSERTION_MAX:
                     for a in range(1, m):
-                        j = nb_j[a]
-                        ux = nb_ux[a]
-                        uy = nb_uy[a]
+                        packed = perm[a]
                         b = a - 1
-                        while b >= 0 and nb_j[b] > j:
-                            nb_j[b + 1] = nb_j[b]
-                            nb_ux[b + 1] = nb_ux[b]
-                            nb_uy[b + 1] = nb_uy[b]
+                        while b >= 0 and perm[b] > packed:
+                            perm[b + 1] = perm[b]
                             b -= 1
-                        nb_j[b + 1] = j
-                        nb_ux[b + 1] = ux
-                        nb_uy[b + 1] = uy
-                    for a in range(m):
-                        sx += nb_ux[a]
-                        sy += nb_uy[a]
+                        perm[b + 1] = packed
                 else:
-                    for a in range(m):
-                        perm[a] = a
-                    _heapsort(nb_j, perm, m)
-                    for a in range(m):
-                        sx += nb_ux[perm[a]]
-                        sy += nb_uy[perm[a]]
+                    perm[:m].sort()
+                for a in range(m):
+                    place = perm[a] & 0xFFFFFFFF
+                    sx += nb_ux[place]
+                    sy += nb_uy[place]
                 rx, ry = _unit(sx, sy)
             ix, iy = _unit(head[i, 0], head[i, 1])
             angle = two_pi * u[i, 0]
