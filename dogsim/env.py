@@ -821,15 +821,12 @@ class HerdingSimulation:
         return self._clock
 
     def block_draws(self, rows: IntArray, fill: bool = True) -> tuple[np.ndarray, int]:
-        """The random block of every episode and the position of this step in it.
+        """The random blocks, shape (n_episodes, block_steps, n_sheep, 2), and this step's place k.
 
-        Draws the next block of the episodes ``rows`` (the running ones) when this step starts
-        one (``k == 0``), unless ``fill`` is False: the caller then calls :meth:`fill_block` on
-        those rows itself (a kernel that draws each thread's episodes on that thread). Returns the
-        blocks, shape (n_episodes, block_steps, n_sheep, 2), and ``k``: this step's draws are
-        ``blocks[e, k]``, the block lasts to ``block_steps - 1``. For a kernel that runs many steps
-        at once (:func:`dogsim.fused.run_heuristic`); it then calls :meth:`advance_clock` with the
-        steps it took.
+        This step's draws are ``blocks[e, k]``. When k is 0 the next blocks of ``rows`` (the
+        running episodes) are drawn, unless ``fill`` is False (the caller then calls
+        :meth:`fill_block` itself, as :func:`dogsim.fused.run_heuristic` does on each thread, and
+        :meth:`advance_clock` with the steps it took).
         """
         k = self._clock % self._block_steps
         if k == 0 and fill:
@@ -838,11 +835,8 @@ class HerdingSimulation:
         return self._block, k
 
     def fill_block(self, rows: IntArray) -> None:
-        """Draw the next block of the episodes ``rows``, each from its own generator, in place.
-
-        Each episode's numbers depend on its generator alone (not on the rows drawn with it,
-        nor on the thread that draws them).
-        """
+        """Draw the next block of the episodes ``rows`` in place, each from its own generator
+        (its numbers do not depend on the rows drawn with it, nor on the thread)."""
         for e in rows:
             self.rngs[e].random(out=self._block[e])
 
