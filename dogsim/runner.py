@@ -332,19 +332,37 @@ def run(
     if (
         simulation.engine == "fused" and type(controller) is HeuristicDog and not record and label_with is None
         and heuristic_applies(config) is None
-    ):
-        state = run_heuristic(simulation, controller, progress)
-        return RunResult(
-            success=state.success.copy(),
-            steps=state.steps.copy(),
-            episode_ids=state.episode_ids.copy(),
-            final_state=state,
-            n_sheep=n_sheep,
-            seed=seed,
-            config=config,
-            seconds=time.perf_counter() - started,
+    ):  # the whole run compiled (dogsim.fused), the same trajectories
+        state, recording, labelled = run_heuristic(simulation, controller, progress), None, None
+    else:
+        state, recording, labelled = _step_through(
+            simulation, controller, config, record, label_with, encoders, progress
         )
+    return RunResult(
+        success=state.success.copy(),
+        steps=state.steps.copy(),
+        episode_ids=state.episode_ids.copy(),
+        final_state=state,
+        n_sheep=n_sheep,
+        seed=seed,
+        config=config,
+        seconds=time.perf_counter() - started,
+        recording=recording,
+        labelled=labelled,
+    )
 
+
+def _step_through(
+    simulation: HerdingSimulation,
+    controller: Any,
+    config: HerdingConfig,
+    record: bool,
+    label_with: Any,
+    encoders: Mapping[str, Callable[[HerdingState], np.ndarray]],
+    progress: Callable[[int, int], None] | None,
+) -> tuple[HerdingState, Recording | None, LabelledStates | None]:
+    """Step ``simulation`` to the end under ``controller`` from Python: the final state, the
+    recording (when ``record``) and the labelled samples (when ``label_with``), as :func:`run`."""
     frames: list[tuple[FlockArray, EpisodeVectors, EpisodeVectors, BoolArray]] = []
     samples: list[tuple[IntArray, IntArray, EpisodeVectors, BoolArray, dict[str, np.ndarray]]] = []
 
@@ -410,21 +428,8 @@ def run(
             config=config,
             dogs=dogs,
         )
-    labelled = None
-    if label_with is not None:
-        labelled = _collect_samples(samples, encoders)
-    return RunResult(
-        success=state.success.copy(),
-        steps=state.steps.copy(),
-        episode_ids=state.episode_ids.copy(),
-        final_state=state,
-        n_sheep=n_sheep,
-        seed=seed,
-        config=config,
-        seconds=time.perf_counter() - started,
-        recording=recording,
-        labelled=labelled,
-    )
+    labelled = None if label_with is None else _collect_samples(samples, encoders)
+    return state, recording, labelled
 
 
 def _collect_samples(
