@@ -35,7 +35,6 @@ from __future__ import annotations
 import json
 import math
 import sys
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,22 +46,20 @@ from matplotlib.figure import Figure
 
 from dogsim.env import HerdingConfig
 from dogsim.evaluate import wilson_interval
-from dogsim.runner import run as run_episodes
 from dogsim.shepherd import HeuristicDog
 from studies._common import (
     Result,
     StudyConfig,
     StudyDefinition,
     at_most,
+    episodes_cell,
     finish,
     non_negative_int,
     positive_int,
     positive_ints,
-    read_cell,
     run_cells,
     setting,
     start,
-    write_json_atomically,
 )
 
 #: the flock sizes of the thesis's generalisation experiments (section 3.4.1)
@@ -116,27 +113,8 @@ def _cell(config: HeuristicConfig, n_sheep: int, cells: Path) -> dict[str, Any]:
         "task": task.to_dict(),
     }
     path = cells / f"n{n_sheep}_e{config.n_episodes}_s{config.seed}_t{horizon}.json"
-    stored = read_cell(path, key)
-    if stored is not None:
-        return {**stored, "cached": True}
-    started = time.perf_counter()
-    last = [started]
-
-    def progress(step: int, running: int) -> None:
-        now = time.perf_counter()
-        if now - last[0] > 5.0:
-            last[0] = now
-            config.log(f"N={n_sheep}: step {step}/{horizon}, {running} episodes still running")
-
-    result = run_episodes(HeuristicDog(), n_sheep, config.n_episodes, config.seed, config=task, progress=progress)
-    cell = {
-        "key": key,
-        "success": [bool(s) for s in result.success],
-        "steps": [int(s) for s in result.steps],
-        "seconds": time.perf_counter() - started,
-    }
-    write_json_atomically(path, cell)
-    return {**cell, "cached": False}
+    return episodes_cell(path, key, HeuristicDog(), n_sheep, config.n_episodes, config.seed, task, config.log,
+                         f"N={n_sheep}")
 
 
 def success_table(cells: dict[int, dict[str, Any]], time_limits: Sequence[int]) -> pd.DataFrame:

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import math
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -67,17 +66,16 @@ from studies._common import (
     StudyConfig,
     StudyDefinition,
     at_most,
+    episodes_cell,
     finish,
     non_negative_int,
     positive_int,
     positive_ints,
     positive_number,
     positive_numbers,
-    read_cell,
     run_cells,
     setting,
     start,
-    write_json_atomically,
 )
 
 #: the strategies of the study: name -> (controller factory, number of dogs)
@@ -175,27 +173,8 @@ def _cell(config: LargeFlocksConfig, name: str, n_dogs: int, n_sheep: int, visio
     }
     sight = "all" if vision is None else f"{vision:g}"
     path = cells / f"{name}_k{n_dogs}_n{n_sheep}_v{sight}_e{config.n_episodes}_s{config.seed}_t{task.max_steps}.json"
-    stored = read_cell(path, key)
-    if stored is not None:
-        return {**stored, "cached": True}
-    started = time.perf_counter()
-    last = [started]
-
-    def progress(step: int, running: int) -> None:
-        now = time.perf_counter()
-        if now - last[0] > 10.0:
-            last[0] = now
-            config.log(f"{name} N={n_sheep}: step {step}/{task.max_steps}, {running} episodes running")
-
-    result = run_episodes(controller, n_sheep, config.n_episodes, config.seed, config=task, progress=progress)
-    cell = {
-        "key": key,
-        "success": [bool(s) for s in result.success],
-        "steps": [int(s) for s in result.steps],
-        "seconds": time.perf_counter() - started,
-    }
-    write_json_atomically(path, cell)
-    return {**cell, "cached": False}
+    return episodes_cell(path, key, controller, n_sheep, config.n_episodes, config.seed, task, config.log,
+                         f"{name} N={n_sheep}")
 
 
 def _rate(cell: dict[str, Any], limit: int) -> tuple[int, int, float, float]:

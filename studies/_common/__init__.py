@@ -51,7 +51,7 @@ Every study module has:
 7. Measured results are on its page, ``docs/studies/<name>.md``, not in its docstrings.
 """
 
-from studies._common.cells import Cache, read_cell, run_cells
+from studies._common.cells import Cache, episodes_cell, read_cell, run_cells
 from studies._common.checks import (
     Check,
     integer_at_least,
@@ -157,6 +157,7 @@ __all__ = [
     "positive_ints",
     "positive_number",
     "positive_numbers",
+    "episodes_cell",
     "read_cell",
     "read_data_csv",
     "records",

@@ -103,6 +103,43 @@ class _Numbered:
         return index, self.function(*args)
 
 
+
+def episodes_cell(
+    path: Path,
+    key: Any,
+    policy: Any,
+    n_sheep: int,
+    n_episodes: int,
+    seed: int,
+    task: Any,
+    say: Callable[[str], None],
+    label: str,
+    every: float = 10.0,
+) -> dict[str, Any]:
+    """The success and steps of a batch of episodes under ``policy``, cached (:func:`cached_cell`).
+
+    The episodes are :func:`dogsim.runner.run`'s, of ``n_sheep`` sheep under the task ``task``
+    (a :class:`dogsim.env.HerdingConfig`); while they run, ``say`` gets a line at most every
+    ``every`` seconds: ``"<label>: step t/max_steps, k episodes running"``. The cell holds
+    ``success`` and ``steps`` (one per episode) beside ``key`` and its times.
+    """
+    from dogsim.runner import run
+
+    def compute() -> dict[str, Any]:
+        last = [time.perf_counter()]
+
+        def progress(step: int, running: int) -> None:
+            now = time.perf_counter()
+            if now - last[0] > every:
+                last[0] = now
+                say(f"{label}: step {step}/{task.max_steps}, {running} episodes running")
+
+        result = run(policy, n_sheep, n_episodes, seed, config=task, progress=progress)
+        return {"success": [bool(s) for s in result.success], "steps": [int(s) for s in result.steps]}
+
+    return cached_cell(path, key, compute)
+
+
 def run_cells(
     study: str,
     function: Callable[..., dict[str, Any]],
