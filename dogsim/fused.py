@@ -509,8 +509,9 @@ if HAVE_NUMBA:
         be ``head``. A sheep that does not move this step (no dog within r_s, no grazing draw)
         keeps its position and heading and its forces are not computed. The others are visited
         in cell order, so that consecutive sheep read neighbouring memory, and each one's
-        neighbours are the sheep of the three key runs of its column and the two beside it,
-        found by pointers that only move forward.
+        neighbours are found among the sheep of the three key runs of its column and the two
+        beside it (read off the counting sort's cell starts, or, after a radix sort, by pointers
+        that only move forward).
         """
         n = pos.shape[0]
         r_s = prm[_RS]
