@@ -39,8 +39,11 @@ def _arm_kill() -> None:
             if written[0] >= after:
                 os.kill(os.getpid(), signal.SIGKILL)
 
-    for module in (heuristic_study, time_varying_study):
-        module.write_json_atomically = write_then_maybe_die
+    from studies._common import cells  # the heuristic's cells are written by episodes_cell
+
+    for module in (cells, heuristic_study, time_varying_study):
+        if hasattr(module, "write_json_atomically"):
+            module.write_json_atomically = write_then_maybe_die
 
 
 _arm_kill()
