@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -244,8 +245,8 @@ def get_threads() -> int:
 def set_threads(n: int | None) -> None:
     """Run the fused kernel on ``n`` threads (None: one per available core).
 
-    The episodes of a batch are dealt out to the threads in turn (episode b to thread
-    ``b % n``); they are independent, so the numbers do not depend on ``n``.
+    The threads take the episodes of a batch in parts (:func:`for_parts`); the episodes are
+    independent, so the numbers do not depend on ``n``.
     """
     global _threads, _pool
     _threads = None if n is None else positive_int(n, "n")
@@ -254,13 +255,28 @@ def set_threads(n: int | None) -> None:
         _pool = None
 
 
-def for_parts(function: Any, rows: np.ndarray, work: int) -> None:
-    """Call ``function(part)`` on parts of ``rows`` dealt out to :func:`get_threads` threads.
+def _guided_chunks(n_rows: int, threads: int) -> list[tuple[int, int]]:
+    """``(start, stop)`` of the chunks that the threads take in turn: each a share of what is
+    left (``ceil(left / (2 threads))`` rows, at least one), so the chunks shrink towards the end
+    and the last ones even out the threads' finishing times."""
+    chunks, start = [], 0
+    while start < n_rows:
+        size = max(1, -(-(n_rows - start) // (2 * threads)))
+        chunks.append((start, start + size))
+        start += size
+    return chunks
 
-    Part t holds ``rows[t::threads]`` (episode b to thread b % threads, as the kernels deal
-    them); the calling thread runs part 0. For functions that release the GIL: the compiled
-    kernels, numpy's random draws. With one thread, or ``work`` (sheep-steps) below
-    ``_MIN_THREADED_WORK``, ``function(rows)`` runs on the calling thread alone.
+
+def for_parts(function: Any, rows: np.ndarray, work: int) -> None:
+    """Call ``function(part)`` on consecutive parts of ``rows``, shared out over :func:`get_threads` threads.
+
+    The parts shrink from about ``len(rows) / (2 threads)`` rows to one
+    (:func:`_guided_chunks`), and each thread, the calling one included, takes the next part
+    as soon as it is free, so a thread that runs slower (its episodes took more work, its core
+    is shared) does less of the work. For functions that release the GIL and treat each row on
+    its own (the compiled kernels, numpy's random draws), so the result does not depend on who
+    ran which part. With one thread, or ``work`` (sheep-steps) below ``_MIN_THREADED_WORK``,
+    ``function(rows)`` runs on the calling thread alone.
     """
     global _pool
     rows = np.asarray(rows, dtype=np.intp)
@@ -268,13 +284,25 @@ def for_parts(function: Any, rows: np.ndarray, work: int) -> None:
     if threads <= 1 or work < _MIN_THREADED_WORK:
         function(rows)
         return
-    if _pool is None:
-        _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="dogsim-fused")
-    parts = [np.ascontiguousarray(rows[t::threads]) for t in range(threads)]
-    futures = [_pool.submit(function, part) for part in parts[1:] if part.size]
-    function(parts[0])
-    for future in futures:
-        future.result()
+    if _pool is None:  # the calling thread is one of the threads
+        _pool = ThreadPoolExecutor(max_workers=get_threads() - 1, thread_name_prefix="dogsim-fused")
+    chunks = iter(_guided_chunks(rows.size, threads))
+    lock = threading.Lock()
+
+    def work_through() -> None:
+        while True:
+            with lock:
+                chunk = next(chunks, None)
+            if chunk is None:
+                return
+            function(rows[chunk[0]:chunk[1]])
+
+    futures = [_pool.submit(work_through) for _ in range(threads - 1)]
+    try:
+        work_through()
+    finally:
+        for future in futures:
+            future.result()
 
 
 def _launch(sheep, headings, dogs, dog_headings, steps, success, done, draws, first, n_block, prm, dog_prm, goal,
