@@ -66,6 +66,7 @@ from dogsim.flock import (
     check_flock_arrays,
     initial_flock,
     noise_from_uniforms,
+    random_headings,
 )
 from dogsim.fused import for_parts, resolve_engine
 from dogsim.fused import sheep_step as fused_sheep_step
@@ -419,11 +420,11 @@ def _is_pair(value: object) -> bool:
 
 def episode_rng(seed: int, episode: int) -> np.random.Generator:
     """The random stream of episode ``episode`` of seed ``seed`` (see the module docstring)."""
-    return np.random.Generator(
-        np.random.PCG64(
-            np.random.SeedSequence(non_negative_int(seed, "seed"), spawn_key=(non_negative_int(episode, "episode"),))
-        )
-    )
+    return _stream(non_negative_int(seed, "seed"), non_negative_int(episode, "episode"))
+
+
+def _stream(seed: int, episode: int) -> np.random.Generator:  # episode_rng of checked integers
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(episode,))))
 
 
 @dataclass(frozen=True, eq=False)
@@ -779,7 +780,7 @@ class HerdingSimulation:
                 raise ValueError("episodes must not be empty")
         self.flock = StrombomFlock(self.config.flock, self.config.sheep_terms)
         self.config.flock.start_square(self.n_sheep)  # the start square fits the field and fence
-        self.rngs = [episode_rng(self.seed, int(i)) for i in ids]
+        self.rngs = [_stream(self.seed, int(i)) for i in ids]
         n = ids.size
         k = self.config.n_dogs
         sheep = np.empty((n, self.n_sheep, 2))
@@ -789,7 +790,7 @@ class HerdingSimulation:
         goals = np.empty((n, 2)) if config.goal_spread else None
         for e, rng in enumerate(self.rngs):
             if config.start_spread is None:
-                sheep[e], headings[e] = initial_flock(rng, self.n_sheep, config.flock)
+                initial_flock(rng, self.n_sheep, config.flock, out=(sheep[e], headings[e]))
                 middle = None
             else:
                 low, high = config.field_origin, config.field_origin + config.flock.field_size
@@ -976,8 +977,7 @@ def scattered_flock(
     """
     centre = rng.uniform(low, high, size=2)
     positions = centre + rng.uniform(-spread, spread, size=(n_sheep, 2))
-    angle = rng.uniform(0.0, 2.0 * np.pi, size=n_sheep)
-    return positions, np.stack([np.cos(angle), np.sin(angle)], axis=-1), centre
+    return positions, random_headings(rng, n_sheep), centre
 
 
 def _observation_bounds(config: HerdingConfig, n_sheep: int) -> tuple[FloatArray, FloatArray]:

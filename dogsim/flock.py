@@ -622,21 +622,39 @@ def centre_of_mass(positions: FlockArray) -> EpisodeVectors:
     return positions.sum(axis=-2) / positions.shape[-2]
 
 
-def initial_flock(rng: np.random.Generator, n_sheep: int, params: FlockParams) -> tuple[FlockArray, FlockArray]:
+def random_headings(rng: np.random.Generator, n_sheep: int, out: FlockArray | None = None) -> FlockArray:
+    """Uniformly random unit vectors, shape (n_sheep, 2): ``(cos a, sin a)`` of the angles
+    ``a = rng.uniform(0, 2 pi, n_sheep)``, written into ``out`` when given."""
+    angle = rng.uniform(0.0, 2.0 * np.pi, size=n_sheep)
+    headings = np.empty((n_sheep, 2)) if out is None else out
+    headings[:, 0] = np.cos(angle)
+    headings[:, 1] = np.sin(angle)
+    return headings
+
+
+def initial_flock(
+    rng: np.random.Generator, n_sheep: int, params: FlockParams, out: tuple[FlockArray, FlockArray] | None = None
+) -> tuple[FlockArray, FlockArray]:
     """Draw one episode's starting flock from ``rng``.
 
     Positions uniform in the start square (:meth:`FlockParams.start_square`, [start_low,
     start_high]^2 unless it grows with the flock), then headings as uniformly random unit
-    vectors, in that order (the order is part of the reproducibility contract).
+    vectors (:func:`random_headings`), in that order (the order is part of the reproducibility
+    contract).
+
+    Parameters
+    ----------
+    out : (positions, headings), optional
+        Arrays of shape (n_sheep, 2) to draw into (e.g. one episode's rows of a batch).
 
     Returns
     -------
     positions, headings : ndarray of shape (n_sheep, 2)
     """
     low, high = params.start_square(n_sheep)
-    positions = rng.uniform(low, high, size=(n_sheep, 2))
-    angle = rng.uniform(0.0, 2.0 * np.pi, size=n_sheep)
-    headings = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    positions, headings = (np.empty((n_sheep, 2)), np.empty((n_sheep, 2))) if out is None else out
+    positions[...] = rng.uniform(low, high, size=(n_sheep, 2))
+    random_headings(rng, n_sheep, headings)
     return positions, headings
 
 
@@ -660,6 +678,7 @@ __all__ = [
     "centre_of_mass",
     "check_flock_arrays",
     "initial_flock",
+    "random_headings",
     "noise_from_uniforms",
     "strombom_terms",
 ]
