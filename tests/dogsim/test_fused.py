@@ -94,6 +94,27 @@ def test_the_threads_do_not_change_the_numbers():
         fused.set_threads(0)
 
 
+@pytest.mark.parametrize("n_rows, threads", [(1, 2), (7, 2), (125, 2), (125, 3), (1000, 8)])
+def test_the_threads_take_shrinking_parts_that_cover_every_row_once(n_rows, threads):
+    chunks = fused._guided_chunks(n_rows, threads)
+    covered = np.concatenate([np.arange(a, b) for a, b in chunks])
+    np.testing.assert_array_equal(covered, np.arange(n_rows))
+    sizes = [b - a for a, b in chunks]
+    assert sizes == sorted(sizes, reverse=True) and min(sizes) >= 1
+    assert sizes[0] == -(-n_rows // (2 * threads))
+
+
+def test_for_parts_calls_the_function_on_every_row_once_on_several_threads():
+    before = fused.get_threads()
+    seen = []
+    try:
+        fused.set_threads(3)
+        fused.for_parts(lambda part: seen.extend(part.tolist()), np.arange(10, 60), work=10**9)
+    finally:
+        fused.set_threads(before)
+    assert sorted(seen) == list(range(10, 60))
+
+
 def test_auto_falls_back_to_the_reference_where_the_kernel_does_not_apply():
     assert HerdingSimulation(5, 1, engine="auto").engine == "fused"
     assert HerdingSimulation(5, 1, config=HerdingConfig(n_dogs=2)).engine == "fused"
