@@ -45,3 +45,60 @@ def test_both_trainers_of_bcpolicy_take_the_same_full_batch_steps():
     assert fits[0].loss_curve_ == pytest.approx(fits[1].loss_curve_, rel=1e-4)
     with pytest.raises(ValueError, match="trainer must be"):
         BCPolicy(trainer="torch").fit(demos)
+
+
+def _numpy_epoch(net, X, y, batch_size, learning_rate, alpha, rng, activation, beta1=0.9, beta2=0.999, epsilon=1e-8):
+    """The epoch as whole-array numpy expressions (the trainer before its passes were compiled)."""
+    from dogsim._network import _activate, _derivative
+
+    n_layers = len(net.sizes) - 1
+    coefs, intercepts = net.coefs, net.intercepts
+    grad_coefs, grad_intercepts = net._views(net.grad)
+    order = rng.permutation(X.shape[0])
+    for start in range(0, X.shape[0], batch_size):
+        index = order[start:start + batch_size]
+        layers = [X[index]]
+        for i in range(n_layers):
+            z = layers[-1] @ coefs[i]
+            z += intercepts[i]
+            if i < n_layers - 1:
+                _activate(z, activation)
+            layers.append(z)
+        p = layers[-1]
+        p -= p.max(axis=1, keepdims=True)
+        np.exp(p, out=p)
+        p /= p.sum(axis=1, keepdims=True)
+        delta = p
+        delta[np.arange(index.size), y[index]] -= 1
+        for i in range(n_layers - 1, -1, -1):
+            np.matmul(layers[i].T, delta, out=grad_coefs[i])
+            grad_coefs[i] += alpha * coefs[i]
+            grad_coefs[i] /= index.size
+            np.mean(delta, axis=0, out=grad_intercepts[i])
+            if i > 0:
+                delta = delta @ coefs[i].T
+                _derivative(delta, layers[i], activation)
+        net.t += 1
+        step = learning_rate * np.sqrt(1 - beta2 ** net.t) / (1 - beta1 ** net.t)
+        net.m *= beta1
+        net.m += net.grad * (1 - beta1)
+        net.v *= beta2
+        net.v += (net.grad * net.grad) * (1 - beta2)
+        update = net.m / (np.sqrt(net.v) + epsilon)
+        update *= step
+        net.theta -= update
+
+
+@pytest.mark.parametrize("activation", ["relu", "tanh", "logistic", "identity"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_compiled_passes_give_the_numbers_of_the_numpy_expressions(activation, dtype):
+    rng = np.random.RandomState(3)
+    X = rng.normal(size=(500, 6)).astype(dtype)
+    y = rng.randint(0, 8, size=500)
+    ours = Network.glorot((6, 32, 16, 8), np.random.RandomState(1), activation, dtype)
+    theirs = Network.glorot((6, 32, 16, 8), np.random.RandomState(1), activation, dtype)
+    for epoch in range(2):  # batches of 64 and a last one of 52
+        train_epoch(ours, X, y, 64, 1e-3, 1e-4, np.random.RandomState(epoch), activation)
+        _numpy_epoch(theirs, X, y, 64, 1e-3, 1e-4, np.random.RandomState(epoch), activation)
+    for name in ("theta", "m", "v"):
+        np.testing.assert_array_equal(getattr(ours, name), getattr(theirs, name), err_msg=name)
