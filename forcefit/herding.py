@@ -106,9 +106,10 @@ class HerderTerm(ForceTerm, abc.ABC):
     """A herder heading for a point made from its followers, while its switch is on.
 
     ``gate(q) unit(point - H)``, with ``q`` the switch quantity and ``gate`` its on-weight (see
-    the module docstring). Subclasses define :meth:`point`.
+    the module docstring). Subclasses define :meth:`point`; their constructors take these
+    parameters, which the instances hold as attributes.
 
-    Parameters
+    Attributes
     ----------
     threshold : float
         The switch's threshold, in the units of the positions.
