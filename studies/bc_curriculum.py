@@ -6,6 +6,7 @@
         [--encodings thesis relative] [--curve-demos 5 20 40 80 125 150] [--test-sizes 5 25 50 70 100 150]
         [--budget 40] [--schedules 5,10,25 10,25,50 5::15,10::25,25] [--eval-episodes 125] [--n-jobs 2]
         [--vision-radii 10 20 40 80] [--vision-sizes 25 100]
+        [--ablations goal_radius time_limit r_s grazing chapter2_sheep] [--ablation-sizes 25 70 100]
 
 What is run, per setup (``chapter2``: the toolkit's task, the thesis's chapter 2 field;
 ``chapter3``: :meth:`dogsim.env.HerdingConfig.thesis_chapter3`, the environment of the thesis's
@@ -31,14 +32,18 @@ chapter 3 experiments, shepherd_gym's) and per encoding:
   encoding is cloned from them (:class:`dogsim.bc.CloningRecipe` with ``vision_radius=r``; its
   observations are computed from what the dog sees, :mod:`dogsim.encodings`), and both it and
   that heuristic are evaluated with the same vision at every size of ``vision_sizes``, beside
-  the full-vision rows of the equal-budget comparison.
+  the full-vision rows of the equal-budget comparison;
+* **what makes the chapter 3 heuristic fall with the flock size**: that heuristic at every size of
+  ``ablation_sizes`` in the chapter 3 setup with one point changed at a time (``ablations``, names
+  of :data:`ABLATIONS`: chapter 2's goal radius, twice the actions, chapter 2's r_s, chapter 2's
+  grazing, chapter 2's sheep), on the same episodes as the setup as it is.
 
 Every policy trains on seed ``seed``'s episodes and is evaluated on the same episodes of
 ``eval_seed`` (never a training seed). ``max_steps`` counts decisions: 500 actions in either
 setup (1,500 simulator steps in chapter 3). Files in ``--out`` (default
 ``results/bc_curriculum``): ``heuristic.csv``, ``curve.csv``, ``grid.csv`` (one row per policy,
-setup, encoding and test size, with Wilson intervals), ``vision.csv``, ``curve.png``,
-``grid.png``, ``vision.png``, ``summary.json``, ``report.md``; ``cache/`` holds one JSON per
+setup, encoding and test size, with Wilson intervals), ``vision.csv``, ``ablation.csv``,
+``curve.png``, ``grid.png``, ``vision.png``, ``ablation.png``, ``summary.json``, ``report.md``; ``cache/`` holds one JSON per
 finished cell.
 """
 
@@ -46,6 +51,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -64,7 +70,7 @@ from dogsim.bc import (
 )
 from dogsim.demos import SnappedExpert
 from dogsim.encodings import ENCODINGS
-from dogsim.env import SETUPS
+from dogsim.env import SETUPS, HerdingConfig
 from dogsim.evaluate import evaluate, wilson_interval
 from studies._common import (
     Result,
@@ -96,6 +102,21 @@ REFERENCE = {
     "shepherd_gym_heuristic": {25: (40, 40), 70: (11, 16), 100: (3, 10)},
     "thesis_bc_trained_on_25": {70: 0.5, 100: 0.2},
     "thesis_learning_curve_slope": -2.0,
+}
+
+_CHAPTER2, _CHAPTER3 = HerdingConfig(), HerdingConfig.thesis_chapter3()
+#: the chapter 3 setup with one point changed (to chapter 2's, or the time limit doubled), to find
+#: what makes its heuristic fall with the flock size: name -> (what changes, the changed setup)
+ABLATIONS: dict[str, tuple[str, Callable[[HerdingConfig], HerdingConfig]]] = {
+    "goal_radius": (f"goal radius {_CHAPTER2.goal_radius:g} (chapter 2's) instead of {_CHAPTER3.goal_radius:g}",
+                    lambda c: c.replace(goal_radius=_CHAPTER2.goal_radius)),
+    "time_limit": ("twice the actions", lambda c: c.replace(max_steps=2 * c.max_steps)),
+    "r_s": (f"r_s = {_CHAPTER2.flock.r_s:g} (chapter 2's) instead of {_CHAPTER3.flock.r_s:g}",
+            lambda c: c.replace(flock={"r_s": _CHAPTER2.flock.r_s})),
+    "grazing": (f"grazing sheep: p = {_CHAPTER2.flock.p:g} (chapter 2's) instead of {_CHAPTER3.flock.p:g}",
+                lambda c: c.replace(flock={"p": _CHAPTER2.flock.p})),
+    "chapter2_sheep": (f"chapter 2's sheep: p = {_CHAPTER2.flock.p:g} and r_s = {_CHAPTER2.flock.r_s:g}",
+                       lambda c: c.replace(flock={"p": _CHAPTER2.flock.p, "r_s": _CHAPTER2.flock.r_s})),
 }
 
 
@@ -135,6 +156,10 @@ class CurriculumConfig(StudyConfig):
     vision_radii : tuple of float, default (10, 20, 40, 80)
         Vision radii of the limited-vision section (chapter 2 setup); empty: no section.
     vision_sizes : tuple of int, default (25, 100)
+    ablations : tuple of str, default every name of :data:`ABLATIONS`
+        The chapter 3 setup with one point changed, each run with its heuristic (needs
+        ``"chapter3"`` in ``setups``); empty: no ablation section.
+    ablation_sizes : tuple of int, default (25, 70, 100)
     """
 
     study: ClassVar[str] = "bc_curriculum"
@@ -176,6 +201,12 @@ class CurriculumConfig(StudyConfig):
                                                    "(chapter 2; none: no vision section)")
     vision_sizes: tuple[int, ...] = setting((25, 100), quick=(6,), metavar="N", check=positive_ints,
                                             help="flock sizes the limited-vision dogs are tested on")
+    ablations: tuple[str, ...] = setting(tuple(ABLATIONS), quick=("grazing",), nargs="*",
+                                         check=items_of(tuple(ABLATIONS), empty=True),
+                                         help="the chapter 3 setup with one point changed, run with its heuristic "
+                                              "(none: no ablation section)")
+    ablation_sizes: tuple[int, ...] = setting((25, 70, 100), quick=(6,), metavar="N", check=positive_ints,
+                                              help="flock sizes of the ablation of the chapter 3 setup")
 
     def check(self) -> None:
         """A separate evaluation seed."""
@@ -201,10 +232,12 @@ _CELL_SETTINGS = ("train_sheep", "budget", "dagger_rounds", "seed", "eval_seed",
 
 
 def _evaluate_all(policy: Any, setup: str, sizes: tuple[int, ...], config: CurriculumConfig,
-                  vision: float | None = None) -> dict[str, Any]:
+                  vision: float | None = None, ablation: str | None = None) -> dict[str, Any]:
     task = setup_config(setup, config.max_steps)
     if vision is not None:
         task = task.replace(vision_radius=vision)
+    if ablation is not None:
+        task = ABLATIONS[ablation][1](task)
     out = {}
     for n in sizes:
         result = evaluate(policy, n, config.eval_episodes, config.eval_seed, config=task)
@@ -213,18 +246,24 @@ def _evaluate_all(policy: Any, setup: str, sizes: tuple[int, ...], config: Curri
 
 
 def _heuristic_cell(config: CurriculumConfig, setup: str, sizes: tuple[int, ...], cache: str,
-                    vision: float | None = None) -> dict[str, Any]:
+                    vision: float | None = None, ablation: str | None = None) -> dict[str, Any]:
+    """The setup's heuristic at ``sizes`` (with that ``vision``, or in the setup changed by the
+    ``ablation`` of :data:`ABLATIONS`); cached."""
     key = {"version": CELL_VERSION, "setup": setup, "sizes": list(sizes), "episodes": config.eval_episodes,
            "eval_seed": config.eval_seed, "max_steps": config.max_steps}
     if vision is not None:
         key["vision_radius"] = vision
+    if ablation is not None:
+        key["ablation"] = ablation
+        key["ablated_setup"] = ABLATIONS[ablation][1](setup_config(setup, config.max_steps)).to_dict()
 
     def compute() -> dict[str, Any]:
         dog = SnappedExpert() if setup == "chapter3" else "heuristic"
-        return {"name": "heuristic", "setup": setup, "vision_radius": vision,
-                "by_size": _evaluate_all(dog, setup, sizes, config, vision)}
+        return {"name": "heuristic", "setup": setup, "vision_radius": vision, "ablation": ablation,
+                "by_size": _evaluate_all(dog, setup, sizes, config, vision, ablation)}
 
     tag = f"heuristic_{setup}" + ("" if vision is None else f"_vision{vision:g}")
+    tag += "" if ablation is None else f"_{ablation}"
     return cached_cell(Path(cache) / f"{tag}_{digest(key)}.json", key, compute)
 
 
@@ -275,7 +314,8 @@ def rows_of(cells: list[dict[str, Any]]) -> pd.DataFrame:
             low, high = wilson_interval(k, success.size)
             steps = np.asarray(record["steps"])[success]
             rows.append({"setup": cell["setup"], "encoding": cell.get("encoding", "-"), "kind": cell.get("kind", "heuristic"),
-                         "policy": cell["name"], "vision_radius": cell.get("vision_radius"), "n_sheep": int(n), "successes": k, "n_episodes": int(success.size),
+                         "policy": cell["name"], "vision_radius": cell.get("vision_radius"),
+                         "ablation": cell.get("ablation"), "n_sheep": int(n), "successes": k, "n_episodes": int(success.size),
                          "success_rate": k / success.size, "ci95_low": low, "ci95_high": high,
                          "median_steps": float(np.median(steps)) if k else math.nan})
     return pd.DataFrame(rows)
@@ -377,12 +417,61 @@ def grid_figure(grid: pd.DataFrame, heuristic: pd.DataFrame) -> Figure:
     return figure
 
 
+def ablation_table(rows: pd.DataFrame, heuristic: pd.DataFrame, config: CurriculumConfig) -> pd.DataFrame:
+    """The chapter 3 heuristic as it is and under each ablation, one row per (ablation, N).
+
+    ``ablation`` is ``"as it is"`` for the setup unchanged, else a name of :data:`ABLATIONS`, with
+    ``change`` what it changes.
+    """
+    columns = ["ablation", "change", "n_sheep", "successes", "n_episodes", "success_rate", "ci95_low", "ci95_high",
+               "median_steps"]
+    if rows.empty:
+        return pd.DataFrame(columns=columns)
+    base = heuristic[(heuristic["setup"] == "chapter3") & heuristic["n_sheep"].isin(config.ablation_sizes)]
+    table = pd.concat([base.assign(ablation="as it is"), rows], ignore_index=True)
+    order = {name: i for i, name in enumerate(["as it is", *config.ablations])}
+    table["change"] = [ABLATIONS[a][0] if a in ABLATIONS else "the chapter 3 setup as it is" for a in table["ablation"]]
+    table = table.assign(order=table["ablation"].map(order)).sort_values(["order", "n_sheep"])
+    return table[columns].reset_index(drop=True)
+
+
+def ablation_figure(table: pd.DataFrame) -> Figure:
+    """Success of the chapter 3 heuristic per flock size, as it is and under each ablation (95 % intervals)."""
+    names = list(dict.fromkeys(table["ablation"]))
+    sizes = sorted(table["n_sheep"].unique())
+    figure = Figure(figsize=(3.0 + 0.45 * len(names) * len(sizes), 3.8))
+    ax = figure.subplots()
+    width = 0.8 / len(names)
+    for i, name in enumerate(names):
+        rows = table[table["ablation"] == name].set_index("n_sheep").reindex(sizes)
+        x = np.arange(len(sizes)) + (i - (len(names) - 1) / 2) * width
+        ax.bar(x, rows["success_rate"], width, label=name,
+               yerr=[rows["success_rate"] - rows["ci95_low"], rows["ci95_high"] - rows["success_rate"]], capsize=2)
+    ax.set_xticks(np.arange(len(sizes)), [str(n) for n in sizes])
+    ax.set_ylim(0, 1.05)
+    ax.set_xlabel("sheep")
+    ax.set_ylabel("success rate")
+    ax.set_title("chapter 3 heuristic, one point of the setup changed")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    figure.tight_layout()
+    return figure
+
+
+def _ablation_findings(table: pd.DataFrame) -> list[str]:
+    """Per N: the chapter 3 heuristic's successes as it is and under each ablation."""
+    out = []
+    for n, rows in table.groupby("n_sheep"):
+        out.append(f"chapter 3 heuristic, one point changed, N={n}: " + ", ".join(
+            f"{r.ablation} {r.successes}/{r.n_episodes}" for r in rows.itertuples()))
+    return out
+
+
 def _fmt_rate(value: Any) -> str:
     return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.2f}"
 
 
 def _markdown(config: CurriculumConfig, summary: dict[str, Any], heuristic: pd.DataFrame, curve: pd.DataFrame,
-              table: pd.DataFrame, vision: pd.DataFrame, largest: pd.DataFrame) -> str:
+              table: pd.DataFrame, vision: pd.DataFrame, largest: pd.DataFrame, ablation: pd.DataFrame) -> str:
     lines = ["# Behavioural cloning in the thesis's two setups, and curriculum learning", "",
              f"Training seed {config.seed}; every dog evaluated on the same {config.eval_episodes} episodes of seed "
              f"{config.eval_seed} per flock size, at most {config.max_steps} actions (95 % Wilson intervals).", "",
@@ -430,6 +519,17 @@ def _markdown(config: CurriculumConfig, summary: dict[str, Any], heuristic: pd.D
             lines.append(f"| {'all' if math.isinf(radius) else f'{radius:g}'} | {n} | "
                          + " | ".join(by_dog.get(d, "n/a") for d in sorted(vision["dog"].unique())) + " |")
         lines += ["", "![success by vision radius](vision.png)", ""]
+    if len(ablation):
+        lines += ["## What makes the chapter 3 heuristic fall with the flock size", "",
+                  "shepherd_gym's heuristic in the chapter 3 setup with one point changed at a time, on the same "
+                  "episodes (successes / episodes, 95 % interval).", "",
+                  "| setup | " + " | ".join(f"N={n}" for n in sorted(ablation["n_sheep"].unique())) + " |",
+                  "|---|" + "---:|" * ablation["n_sheep"].nunique()]
+        for change, rows in ablation.groupby("change", sort=False):
+            lines.append(f"| {change} | " + " | ".join(
+                f"{r.successes}/{r.n_episodes} ({r.ci95_low:.2f}-{r.ci95_high:.2f})"
+                for r in rows.sort_values("n_sheep").itertuples()) + " |")
+        lines += ["", "![the chapter 3 heuristic under each ablation](ablation.png)", ""]
     lines += ["## Findings", ""]
     lines += [f"- {line}" for line in summary["findings"]]
     return "\n".join(lines) + "\n"
@@ -489,8 +589,11 @@ def run(config: CurriculumConfig | None = None) -> Result:
     vision_sizes = tuple(config.vision_sizes)
     heuristic_jobs = [(config, s, sizes, str(cache)) for s in config.setups]
     heuristic_jobs += [(config, "chapter2", vision_sizes, str(cache), r) for r in radii]
+    ablations = tuple(config.ablations) if "chapter3" in config.setups else ()
+    heuristic_jobs += [(config, "chapter3", tuple(config.ablation_sizes), str(cache), None, a) for a in ablations]
     heuristic_cells = run_cells(config.study, _heuristic_cell, heuristic_jobs, config.n_jobs, config.verbose, "heuristic",
-                                lambda c: f"heuristic, {c['setup']}" + _sight(c))
+                                lambda c: f"heuristic, {c['setup']}" + _sight(c)
+                                + ("" if c.get("ablation") is None else f", {c['ablation']}"))
     jobs = []
     largest_sizes = tuple(sorted({config.train_sheep, *config.heuristic_sizes}))
     for setup in config.setups:
@@ -513,7 +616,9 @@ def run(config: CurriculumConfig | None = None) -> Result:
                       lambda c: f"{c['name']} ({c['setup']}, {c['encoding']}{_sight(c)}): {c['n_samples']} samples, "
                                 f"{c['epochs']} epochs")
     seeing = [c for c in heuristic_cells + cells if c.get("vision_radius") is not None]
-    heuristic = rows_of([c for c in heuristic_cells if c.get("vision_radius") is None])
+    heuristic = rows_of([c for c in heuristic_cells if c.get("vision_radius") is None and c.get("ablation") is None])
+    ablation = ablation_table(rows_of([c for c in heuristic_cells if c.get("ablation") is not None]), heuristic,
+                              config)
     everything = rows_of([c for c in cells if c.get("vision_radius") is None])
     trained_on = everything[everything["n_sheep"] == config.train_sheep]
     curve = trained_on[trained_on["kind"] == "bc"].copy()
@@ -546,13 +651,17 @@ def run(config: CurriculumConfig | None = None) -> Result:
     curve.to_csv(out / "curve.csv", index=False)
     grid.to_csv(out / "grid.csv", index=False)
     vision.to_csv(out / "vision.csv", index=False)
+    ablation.to_csv(out / "ablation.csv", index=False)
     figures = {"curve": out / "curve.png", "grid": out / "grid.png"}
     curve_figure(curve, heuristic, config.train_sheep).savefig(figures["curve"], dpi=110)
     grid_figure(grid, heuristic).savefig(figures["grid"], dpi=110)
     if len(vision):
         figures["vision"] = out / "vision.png"
         vision_figure(vision).savefig(figures["vision"], dpi=110)
-    findings = _findings(config, grid, heuristic_check) + _vision_findings(vision)
+    if len(ablation):
+        figures["ablation"] = out / "ablation.png"
+        ablation_figure(ablation).savefig(figures["ablation"], dpi=110)
+    findings = _findings(config, grid, heuristic_check) + _vision_findings(vision) + _ablation_findings(ablation)
     summary = {
         "settings": config.record(),
         "reference": json_ready({k: ({str(n): v for n, v in r.items()} if isinstance(r, dict) else r)
@@ -565,12 +674,16 @@ def run(config: CurriculumConfig | None = None) -> Result:
                                 for (s, e, p), values in largest_table.iterrows() if p != "heuristic"},
         "vision": {f"{'all' if math.isinf(r.vision_radius) else f'{r.vision_radius:g}'}|{r.n_sheep}|{r.dog}":
                    float(r.success_rate) for r in vision.itertuples()},
+        "setup_ablation": {name: {str(r.n_sheep): {"successes": int(r.successes), "n_episodes": int(r.n_episodes),
+                                                   "success_rate": float(r.success_rate)} for r in rows.itertuples()}
+                           for name, rows in ablation.groupby("ablation", sort=False)},
         "findings": findings,
     }
     seconds = clock()
-    return finish(Result(config, out, {"heuristic": heuristic, "curve": curve, "grid": grid, "vision": vision}, figures,
-                         seconds=seconds),
-                  summary, _markdown(config, summary, heuristic, curve, table, vision, largest_table), shown=findings)
+    tables = {"heuristic": heuristic, "curve": curve, "grid": grid, "vision": vision, "ablation": ablation}
+    return finish(Result(config, out, tables, figures, seconds=seconds),
+                  summary, _markdown(config, summary, heuristic, curve, table, vision, largest_table, ablation),
+                  shown=findings)
 
 
 def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
@@ -583,6 +696,8 @@ def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
     rows += [("curriculum vs plain cloning", "(not in the thesis)", line) for line in summary.get("findings", [])[1:3]]
     rows += [("limited-vision dog by cloning", "(not in the thesis)", line)
              for line in summary.get("findings", []) if line.startswith("limited vision")][:2]
+    rows += [("what makes the chapter 3 heuristic fall", "(not in the thesis)", line)
+             for line in summary.get("findings", []) if line.startswith("chapter 3 heuristic, one point")][-1:]
     return rows
 
 
@@ -593,7 +708,7 @@ def headline_rows(summary: dict[str, Any]) -> list[tuple[str, str, str]]:
 REDUCED = {
     "setups": ("chapter2",), "encodings": ("relative",), "curve_demos": (5,), "test_sizes": (25, 70),
     "budget": 10, "schedules": ("5,10,25",), "dagger_rounds": 0, "eval_episodes": 20, "heuristic_sizes": (25,),
-    "vision_radii": (20.0,), "vision_sizes": (25,),
+    "vision_radii": (20.0,), "vision_sizes": (25,), "ablations": (),
 }
 
 #: the study's definition: its command line and ``python -m studies reproduce`` entry
@@ -605,8 +720,9 @@ STUDY = StudyDefinition(
 main = STUDY.main
 reproduce = STUDY.reproduce
 
-__all__ = ["REFERENCE", "STUDY", "CurriculumConfig", "curve_figure", "grid_figure", "grid_table", "headline_rows",
-           "main", "reproduce", "rows_of", "run", "vision_figure", "vision_table"]
+__all__ = ["ABLATIONS", "REFERENCE", "STUDY", "CurriculumConfig", "ablation_figure", "ablation_table", "curve_figure",
+           "grid_figure", "grid_table", "headline_rows", "main", "reproduce", "rows_of", "run", "vision_figure",
+           "vision_table"]
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

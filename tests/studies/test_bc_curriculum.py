@@ -53,6 +53,45 @@ def test_the_limited_vision_clones_sit_beside_their_heuristic(study):
     assert study.tables["grid"]["vision_radius"].isna().all()
 
 
+def test_the_chapter3_ablation_changes_one_point_and_sits_beside_the_setup_as_it_is(study):
+    out = study.out
+    assert (out / "ablation.csv").is_file() and (out / "ablation.png").read_bytes()[:4] == b"\x89PNG"
+    table = study.tables["ablation"]
+    assert list(table["ablation"]) == ["as it is", "grazing"]  # the quick settings: one ablation at N = 6
+    heuristic = study.tables["heuristic"]
+    base = heuristic[(heuristic["setup"] == "chapter3") & (heuristic["n_sheep"] == 6)]
+    assert table["successes"].iloc[0] == base["successes"].iloc[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["setup_ablation"]) == {"as it is", "grazing"}
+    assert summary["setup_ablation"]["grazing"]["6"]["n_episodes"] == study.config.eval_episodes
+    report = (out / "report.md").read_text()
+    assert "one point changed at a time" in report and bc_curriculum.ABLATIONS["grazing"][0] in report
+    # the ablated cells stay out of the heuristic's own rows
+    assert heuristic["ablation"].isna().all()
+
+
+def test_each_ablation_changes_only_its_point_of_the_chapter3_setup():
+    from dataclasses import fields
+
+    from dogsim.env import HerdingConfig
+
+    chapter2, chapter3 = HerdingConfig(), HerdingConfig.thesis_chapter3()
+    changed = {"goal_radius": {"goal_radius"}, "time_limit": {"max_steps"}, "r_s": {"flock.r_s"},
+               "grazing": {"flock.p"}, "chapter2_sheep": {"flock.p", "flock.r_s"}}
+    assert set(bc_curriculum.ABLATIONS) == set(changed)
+    for name, (_, change) in bc_curriculum.ABLATIONS.items():
+        ablated = change(chapter3)
+        differs = {f.name for f in fields(chapter3) if f.name != "flock" and getattr(ablated, f.name) != getattr(chapter3, f.name)}
+        differs |= {f"flock.{f.name}" for f in fields(chapter3.flock)
+                    if getattr(ablated.flock, f.name) != getattr(chapter3.flock, f.name)}
+        assert differs == changed[name], name
+        for point in differs - {"max_steps"}:
+            owner = (lambda c: c.flock) if point.startswith("flock.") else (lambda c: c)
+            attribute = point.removeprefix("flock.")
+            assert getattr(owner(ablated), attribute) == getattr(owner(chapter2), attribute), (name, point)
+    assert bc_curriculum.ABLATIONS["time_limit"][1](chapter3).max_steps == 2 * chapter3.max_steps
+
+
 def test_a_rerun_reuses_every_cell(study):
     again = bc_curriculum.run(study.config)
     assert again.tables["grid"].equals(study.tables["grid"])
@@ -63,3 +102,5 @@ def test_bad_schedules_and_seeds_are_refused_by_name(tmp_path):
         CurriculumConfig(out=tmp_path, schedules=("0,10",)).validate()
     with pytest.raises(ValueError, match="eval_seed must differ from the training seed 0, got 0"):
         CurriculumConfig(out=tmp_path, eval_seed=0).validate()
+    with pytest.raises(ValueError, match="ablations must be .*'grazing'.*, got \\('fence',\\)"):
+        CurriculumConfig(out=tmp_path, ablations=("fence",)).validate()
