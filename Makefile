@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/python -m studies reproduce --quick --out results
 
-# the thesis's sizes (125 evaluation runs, 5-150 sheep, ...): two to three hours on 2 cores
+# the thesis's sizes (125 evaluation runs, 5-150 sheep, ...): 40-75 minutes on 2 cores
 full: $(STAMP)
 	$(BIN)/python -m studies reproduce --full --out results/full
 

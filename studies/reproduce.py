@@ -28,7 +28,7 @@ CPU seconds):
   what; the numbers are the same as one study at a time.
 
 - ``--quick`` (``make run``) runs reduced sizes, in under 10 minutes on 2 cores; ``--full`` (the
-  default) the thesis's sizes (125 evaluation runs, 5-150 sheep, ...), two to three hours on 2 cores.
+  default) the thesis's sizes (125 evaluation runs, 5-150 sheep, ...), 40-75 minutes on 2 cores.
 - Sweeps go through joblib: ``--backend loky`` runs ``--jobs`` local processes, ``--backend dask``
   a dask.distributed cluster (``--scheduler ADDRESS``, or a ``LocalCluster`` of ``--jobs``
   single-threaded workers). Every cell is seeded by its own settings and runs with one BLAS
@@ -871,7 +871,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = commands.add_parser("reproduce", help="run the studies and write results/report.md and report.html")
     size = run.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="reduced sizes, under 10 minutes on 2 cores (make run)")
-    size.add_argument("--full", action="store_true", help="the thesis's sizes (the default; two to three hours on 2 cores)")
+    size.add_argument("--full", action="store_true", help="the thesis's sizes (the default; 40-75 minutes on 2 cores)")
     run.add_argument("--out", default="results", metavar="DIR", help="output directory (default results)")
     run.add_argument("--jobs", type=int, default=None, metavar="N",
                      help=f"workers for the sweeps (default: the cores here, {default_jobs()})")
