@@ -231,13 +231,21 @@ _CELL_SETTINGS = ("train_sheep", "budget", "dagger_rounds", "seed", "eval_seed",
                   "eval_episodes", "max_steps", "dagger_episodes", "dagger_epochs")
 
 
-def _evaluate_all(policy: Any, setup: str, sizes: tuple[int, ...], config: CurriculumConfig,
-                  vision: float | None = None, ablation: str | None = None) -> dict[str, Any]:
+def _task(setup: str, config: CurriculumConfig, vision: float | None = None,
+          ablation: str | None = None) -> HerdingConfig:
+    """The configuration a cell's dogs are evaluated in: the setup, with that vision radius or
+    changed by that ablation of :data:`ABLATIONS`."""
     task = setup_config(setup, config.max_steps)
     if vision is not None:
         task = task.replace(vision_radius=vision)
     if ablation is not None:
         task = ABLATIONS[ablation][1](task)
+    return task
+
+
+def _evaluate_all(policy: Any, setup: str, sizes: tuple[int, ...], config: CurriculumConfig,
+                  vision: float | None = None, ablation: str | None = None) -> dict[str, Any]:
+    task = _task(setup, config, vision, ablation)
     out = {}
     for n in sizes:
         result = evaluate(policy, n, config.eval_episodes, config.eval_seed, config=task)
@@ -255,7 +263,7 @@ def _heuristic_cell(config: CurriculumConfig, setup: str, sizes: tuple[int, ...]
         key["vision_radius"] = vision
     if ablation is not None:
         key["ablation"] = ablation
-        key["ablated_setup"] = ABLATIONS[ablation][1](setup_config(setup, config.max_steps)).to_dict()
+        key["ablated_setup"] = _task(setup, config, ablation=ablation).to_dict()
 
     def compute() -> dict[str, Any]:
         dog = SnappedExpert() if setup == "chapter3" else "heuristic"
@@ -587,9 +595,11 @@ def run(config: CurriculumConfig | None = None) -> Result:
     sizes = tuple(sorted(set(config.test_sizes) | set(config.heuristic_sizes) | {config.train_sheep}))
     radii = tuple(float(r) for r in config.vision_radii)
     vision_sizes = tuple(config.vision_sizes)
-    heuristic_jobs = [(config, s, sizes, str(cache)) for s in config.setups]
-    heuristic_jobs += [(config, "chapter2", vision_sizes, str(cache), r) for r in radii]
     ablations = tuple(config.ablations) if "chapter3" in config.setups else ()
+    # the chapter 3 heuristic as it is also at every ablation size: the ablation table's first row
+    baseline = tuple(sorted(set(sizes) | set(config.ablation_sizes))) if ablations else sizes
+    heuristic_jobs = [(config, s, baseline if s == "chapter3" else sizes, str(cache)) for s in config.setups]
+    heuristic_jobs += [(config, "chapter2", vision_sizes, str(cache), r) for r in radii]
     heuristic_jobs += [(config, "chapter3", tuple(config.ablation_sizes), str(cache), None, a) for a in ablations]
     heuristic_cells = run_cells(config.study, _heuristic_cell, heuristic_jobs, config.n_jobs, config.verbose, "heuristic",
                                 lambda c: f"heuristic, {c['setup']}" + _sight(c)
@@ -616,9 +626,10 @@ def run(config: CurriculumConfig | None = None) -> Result:
                       lambda c: f"{c['name']} ({c['setup']}, {c['encoding']}{_sight(c)}): {c['n_samples']} samples, "
                                 f"{c['epochs']} epochs")
     seeing = [c for c in heuristic_cells + cells if c.get("vision_radius") is not None]
-    heuristic = rows_of([c for c in heuristic_cells if c.get("vision_radius") is None and c.get("ablation") is None])
-    ablation = ablation_table(rows_of([c for c in heuristic_cells if c.get("ablation") is not None]), heuristic,
+    as_it_is = rows_of([c for c in heuristic_cells if c.get("vision_radius") is None and c.get("ablation") is None])
+    ablation = ablation_table(rows_of([c for c in heuristic_cells if c.get("ablation") is not None]), as_it_is,
                               config)
+    heuristic = as_it_is[as_it_is["n_sheep"].isin(sizes)].reset_index(drop=True)
     everything = rows_of([c for c in cells if c.get("vision_radius") is None])
     trained_on = everything[everything["n_sheep"] == config.train_sheep]
     curve = trained_on[trained_on["kind"] == "bc"].copy()

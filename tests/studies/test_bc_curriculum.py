@@ -104,3 +104,15 @@ def test_bad_schedules_and_seeds_are_refused_by_name(tmp_path):
         CurriculumConfig(out=tmp_path, eval_seed=0).validate()
     with pytest.raises(ValueError, match="ablations must be .*'grazing'.*, got \\('fence',\\)"):
         CurriculumConfig(out=tmp_path, ablations=("fence",)).validate()
+
+
+def test_the_setup_as_it_is_is_run_at_every_ablation_size(tmp_path):
+    config = CurriculumConfig(out=tmp_path, quick=True, n_jobs=1, verbose=False, setups=("chapter3",),
+                              encodings=("relative",), curve_demos=(2,), test_sizes=(6,), heuristic_sizes=(6,),
+                              dagger_rounds=0, max_steps=25, vision_radii=(), ablation_sizes=(6, 7))
+    study = bc_curriculum.run(config)
+    table = study.tables["ablation"]
+    assert list(zip(table["ablation"], table["n_sheep"], strict=True)) == [
+        ("as it is", 6), ("as it is", 7), ("grazing", 6), ("grazing", 7)]
+    # the extra size is the ablation's: the heuristic's own rows keep the study's sizes
+    assert set(study.tables["heuristic"]["n_sheep"]) == {6}
