@@ -151,6 +151,9 @@ class BCSettings:
     previous: bool = setting(True, help="skip training the previous defaults (PREVIOUS_TRAINING) in the same run")
     success_sizes: tuple[int, ...] = setting((25, 70, 100), check=sequence_of(positive_int, empty=True), nargs="*",
                                              help="flock sizes of the success comparison (not timed)")
+    curve_every: int = setting(0, check=non_negative_int, metavar="K",
+                               help="also train the current training again, evaluated every K epochs at the "
+                                    "success sizes (not timed; 0: no curve)")
     as_json: bool = _json_setting()
     blas_threads: int = _threads_setting()
 
@@ -476,6 +479,7 @@ def bench_bc(
     max_steps: int = BC_MAX_STEPS,
     previous: bool = False,
     success_sizes: Sequence[int] = (),
+    curve_every: int = 0,
 ) -> dict[str, Any]:
     """Behavioural cloning as ``dogsim train`` and ``dogsim evaluate`` run it (issue target: <= 60 s).
 
@@ -490,7 +494,10 @@ def bench_bc(
     training) runs too, on the same demonstrations, after the current one, with its own evaluation,
     and ``speedup_vs_previous`` is the ratio of the two totals (demonstrations + training +
     evaluation). ``success_sizes``: both policies' success (and the heuristic's) on
-    ``eval_episodes`` episodes with each of these flock sizes (not timed).
+    ``eval_episodes`` episodes with each of these flock sizes (not timed). ``curve_every`` K > 0:
+    the current training once more on the same demonstrations, K epochs at a time
+    (``warm_start``: the same epochs as the timed fit), the dog evaluated after each K epochs at
+    ``success_sizes`` (``n_sheep`` if empty), under ``"epoch_curve"`` (not timed).
 
     Returns
     -------
@@ -542,6 +549,9 @@ def bench_bc(
             name: {str(n): evaluate(dog, n, eval_episodes, eval_seed, max_steps).success_rate for n in success_sizes}
             for name, dog in dogs.items()
         }
+    if curve_every:
+        extra["epoch_curve"] = _epoch_curve(demos, encoding, epochs, seed, curve_every,
+                                            tuple(success_sizes) or (n_sheep,), eval_episodes, eval_seed, max_steps)
     return {
         "n_sheep": n_sheep,
         "n_demos": n_demos,
@@ -563,9 +573,29 @@ def bench_bc(
     }
 
 
+def _epoch_curve(demos: Any, encoding: str, epochs: int | None, seed: int, every: int, sizes: tuple[int, ...],
+                 eval_episodes: int, eval_seed: int, max_steps: int) -> list[dict[str, Any]]:
+    """The dog of :func:`bench_bc`'s training evaluated after every ``every`` of its epochs."""
+    from dogsim.bc import BCPolicy, default_epochs
+    from dogsim.evaluate import evaluate
+
+    total = default_epochs(encoding) if epochs is None else int(epochs)
+    policy = BCPolicy(encoding=encoding, random_state=seed, warm_start=True)
+    curve, trained = [], 0
+    while trained < total:
+        chunk = min(every, total - trained)
+        policy.set_params(max_iter=chunk).fit(demos)
+        trained += chunk
+        curve.append({"epochs": int(policy.n_iter_), "loss": float(policy.loss_curve_[-1]),
+                      "success": {str(n): evaluate(policy, n, eval_episodes, eval_seed, max_steps).success_rate
+                                  for n in sizes}})
+    return curve
+
+
 def _run_bc(settings: BCSettings) -> dict[str, Any]:
     return {"runs": {e: bench_bc(settings.sheep, settings.demos, settings.episodes, settings.epochs, e,
-                                 previous=settings.previous, success_sizes=settings.success_sizes)
+                                 previous=settings.previous, success_sizes=settings.success_sizes,
+                                 curve_every=settings.curve_every)
                      for e in settings.encodings}}
 
 
@@ -592,6 +622,9 @@ def _table_bc(result: dict[str, Any]) -> str:
             )
         for name, rates in r.get("success_by_size", {}).items():
             lines.append(f"  success of the {name} dog: " + ", ".join(f"N={n}: {v:.3f}" for n, v in rates.items()))
+        for point in r.get("epoch_curve", []):
+            lines.append(f"  after {point['epochs']:>3} epochs: log-loss {point['loss']:.3f}, success "
+                         + ", ".join(f"N={n}: {v:.3f}" for n, v in point["success"].items()))
     threads = [p["threads"] for p in result["threads"]["threadpools"]]
     lines.append(f"BLAS/OpenMP threads {threads} (limit {result['threads']['blas_threads_limit']})")
     return "\n".join(lines)

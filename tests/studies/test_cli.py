@@ -283,7 +283,7 @@ COMMANDS = {
                  dict(runs=2, tv_frames=40, time_varying=False, as_json=True, blas_threads=2))),
         "bc": (["--encodings ENCODINGS [ENCODINGS ...]", "--sheep SHEEP", "--demos DEMOS", "--episodes EPISODES",
                 "--epochs EPOCHS", "--json", "--blas-threads BLAS_THREADS"],
-               ["--no-previous", "--success-sizes [SUCCESS_SIZES ...]"],
+               ["--no-previous", "--success-sizes [SUCCESS_SIZES ...]", "--curve-every K"],
                dict(encodings=("thesis", "relative"), sheep=25, demos=125, episodes=125, epochs=None, as_json=False,
                     blas_threads=1),
                ("--encodings relative --sheep 5 --demos 2 --episodes 3 --epochs 4 --json --blas-threads 0",

@@ -350,3 +350,13 @@ def test_the_bc_benchmark_trains_the_previous_defaults_in_the_same_run_and_repor
     assert r["speedup_vs_previous"] == pytest.approx(r["previous"]["total"]["wall_s"] / r["total"]["wall_s"])
     assert set(r["success_by_size"]) == {"current", "previous", "heuristic"}
     assert set(r["success_by_size"]["previous"]) == {"4", "6"}
+
+
+def test_the_bc_benchmark_epoch_curve_ends_at_the_timed_dog():
+    from studies.performance.benchmarks import bench_bc
+
+    r = bench_bc(4, 2, 3, 5, "relative", max_steps=20, success_sizes=(4, 6), curve_every=2)
+    assert [p["epochs"] for p in r["epoch_curve"]] == [2, 4, 5]  # the last chunk is what is left
+    # K epochs at a time are the timed fit's epochs: the last point is the timed dog
+    assert r["epoch_curve"][-1]["success"] == r["success_by_size"]["current"]
+    assert set(r["epoch_curve"][0]["success"]) == {"4", "6"}
